@@ -1,0 +1,180 @@
+"""Planar geometry for SE(2) poses and polygon footprints. Pure numpy.
+
+Conventions used everywhere in grc:
+
+- A pose is an array ``[x, y, theta]``: metres, metres, radians; theta counter-clockwise
+  from the world x axis. Arrays of poses have shape ``(..., 3)``.
+- A polygon is an ``(k, 2)`` array of vertices in metres, in order (either winding).
+- A grid is indexed ``grid[iy, ix]``; cell ``(ix, iy)`` covers
+  ``[ix*cell, (ix+1)*cell) x [iy*cell, (iy+1)*cell)`` and its centre is
+  ``((ix + 0.5) * cell, (iy + 0.5) * cell)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TAU = 2.0 * np.pi
+
+
+def wrap_angle(theta):
+    """Wrap angles to ``[-pi, pi)``.
+
+    >>> float(wrap_angle(3 * np.pi / 2))
+    -1.5707963267948966
+    """
+    return (np.asarray(theta, dtype=float) + np.pi) % TAU - np.pi
+
+
+def rotation(theta: float) -> np.ndarray:
+    """2x2 rotation matrix for a counter-clockwise angle in radians."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def transform_points(pose, points) -> np.ndarray:
+    """Map robot-frame points ``(n, 2)`` to the world frame at ``pose``.
+
+    >>> transform_points([1.0, 0.0, np.pi / 2], [[1.0, 0.0]]).round(12)
+    array([[1., 1.]])
+    """
+    pose = np.asarray(pose, dtype=float)
+    points = np.asarray(points, dtype=float)
+    return points @ rotation(pose[2]).T + pose[:2]
+
+
+def footprint_jacobian(pose, points) -> np.ndarray:
+    """Jacobian of world points with respect to the pose, shape ``(n, 2, 3)``.
+
+    Row ``i`` is ``d p_i / d(x, y, theta)`` for robot-frame point ``points[i]``: the
+    first two columns are the identity, the third is the point rotated by 90 degrees.
+    """
+    pose = np.asarray(pose, dtype=float)
+    points = np.asarray(points, dtype=float)
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    px, py = points[:, 0], points[:, 1]
+    jac = np.zeros((len(points), 2, 3))
+    jac[:, 0, 0] = 1.0
+    jac[:, 1, 1] = 1.0
+    jac[:, 0, 2] = -s * px - c * py
+    jac[:, 1, 2] = c * px - s * py
+    return jac
+
+
+def polygon_area(polygon) -> float:
+    """Unsigned area of a simple polygon (shoelace), in the square of its unit.
+
+    >>> polygon_area([[0, 0], [2, 0], [2, 1], [0, 1]])
+    2.0
+    """
+    p = np.asarray(polygon, dtype=float)
+    x, y = p[:, 0], p[:, 1]
+    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0)
+
+
+def points_in_polygon(points, polygon) -> np.ndarray:
+    """Even-odd test of points ``(..., 2)`` against a polygon; boolean array ``(...)``.
+
+    Points exactly on an edge follow the half-open rule of the crossing test, so two
+    polygons sharing an edge never both claim a point on it.
+
+    >>> points_in_polygon([[0.5, 0.5], [1.5, 0.5]], [[0, 0], [1, 0], [1, 1], [0, 1]])
+    array([ True, False])
+    """
+    pts = np.asarray(points, dtype=float)
+    poly = np.asarray(polygon, dtype=float)
+    x = pts[..., 0][..., None]
+    y = pts[..., 1][..., None]
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    straddles = (y0 <= y) != (y1 <= y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    crossings = straddles & (x < x_cross)
+    return (np.count_nonzero(crossings, axis=-1) % 2).astype(bool)
+
+
+def rect_polygon(x0: float, y0: float, width: float, height: float) -> np.ndarray:
+    """Counter-clockwise rectangle ``[x0, x0+width] x [y0, y0+height]`` as a polygon."""
+    return np.array(
+        [[x0, y0], [x0 + width, y0], [x0 + width, y0 + height], [x0, y0 + height]], dtype=float
+    )
+
+
+def cell_centres(shape: tuple[int, int], cell: float) -> np.ndarray:
+    """World coordinates of every cell centre of a grid, shape ``(ny, nx, 2)``."""
+    ny, nx = shape
+    xs = (np.arange(nx) + 0.5) * cell
+    ys = (np.arange(ny) + 0.5) * cell
+    gx, gy = np.meshgrid(xs, ys)
+    return np.stack([gx, gy], axis=-1)
+
+
+def coverage(polygon, shape: tuple[int, int], cell: float, origin=(0.0, 0.0), samples: int = 8) -> np.ndarray:
+    """Fraction of each grid cell covered by a polygon, in ``[0, 1]``, shape ``shape``.
+
+    Area-weighted by ``samples x samples`` sub-cell points, so a rotated footprint has
+    no holes (snapping cell centres alone leaves holes near 45 degrees). ``origin`` is
+    the world position of the grid's corner ``(0, 0)``.
+
+    >>> coverage(rect_polygon(0, 0, 1.5, 1), (1, 2), 1.0, samples=4).tolist()
+    [[1.0, 0.5]]
+    """
+    ny, nx = shape
+    offsets = (np.arange(samples) + 0.5) / samples * cell
+    xs = origin[0] + (np.arange(nx)[:, None] * cell + offsets[None, :]).ravel()
+    ys = origin[1] + (np.arange(ny)[:, None] * cell + offsets[None, :]).ravel()
+    poly = np.asarray(polygon, dtype=float)
+    # Only test sub-points inside the polygon's bounding box: footprints are small.
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    ix = np.flatnonzero((xs >= lo[0]) & (xs <= hi[0]))
+    iy = np.flatnonzero((ys >= lo[1]) & (ys <= hi[1]))
+    fine = np.zeros((ny * samples, nx * samples), dtype=bool)
+    if len(ix) and len(iy):
+        gx, gy = np.meshgrid(xs[ix], ys[iy])
+        inside = points_in_polygon(np.stack([gx, gy], axis=-1), poly)
+        fine[np.ix_(iy, ix)] = inside
+    return fine.reshape(ny, samples, nx, samples).mean(axis=(1, 3))
+
+
+def sample_polygon(polygon, spacing: float) -> np.ndarray:
+    """Points covering a polygon: its boundary every ``spacing`` and its interior on a grid.
+
+    Used as the footprint sample points ``p_i`` at which the cost gradient is taken.
+    """
+    poly = np.asarray(polygon, dtype=float)
+    edges = np.roll(poly, -1, axis=0) - poly
+    boundary = []
+    for start, edge in zip(poly, edges):
+        n = max(1, int(np.ceil(np.linalg.norm(edge) / spacing)))
+        t = np.arange(n)[:, None] / n
+        boundary.append(start + t * edge)
+    lo, hi = poly.min(axis=0), poly.max(axis=0)
+    xs = np.arange(lo[0] + spacing / 2, hi[0], spacing)
+    ys = np.arange(lo[1] + spacing / 2, hi[1], spacing)
+    gx, gy = np.meshgrid(xs, ys)
+    grid = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+    interior = grid[points_in_polygon(grid, poly)]
+    return np.concatenate(boundary + [interior], axis=0)
+
+
+def round_corners(polygon, radius: float, points_per_corner: int = 4) -> np.ndarray:
+    """Replace each convex or reflex corner by a circular arc of ``radius`` (metres).
+
+    The physics needs rounded robot corners: sharp ones snag foam particles.
+    """
+    poly = np.asarray(polygon, dtype=float)
+    out = []
+    k = len(poly)
+    for i in range(k):
+        prev, cur, nxt = poly[i - 1], poly[i], poly[(i + 1) % k]
+        a = prev - cur
+        b = nxt - cur
+        la, lb = np.linalg.norm(a), np.linalg.norm(b)
+        r = min(radius, la / 2, lb / 2)
+        ua, ub = a / la, b / lb
+        p0, p1 = cur + ua * r, cur + ub * r
+        # Quadratic Bezier through the corner: a smooth, short approximation of an arc.
+        t = np.linspace(0.0, 1.0, points_per_corner)[:, None]
+        out.append((1 - t) ** 2 * p0 + 2 * (1 - t) * t * cur + t**2 * p1)
+    return np.concatenate(out, axis=0)

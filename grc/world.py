@@ -1,0 +1,109 @@
+"""The environment: foam blocks and rigid obstacles on a rectangular map. Pure numpy.
+
+The planner sees the *model* world; the backend executes in the *real* world, which
+is the model with perturbations applied (``grc.perturb``). Both are ``World`` values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from grc.geometry import coverage
+
+
+@dataclass(frozen=True)
+class Material:
+    """How a block behaves.
+
+    ``sensitivity``: the planner's cost weight per mm^2 of footprint overlap (>= 0).
+    ``deformability``: in ``[0, 1]``; 0 is rigid (impassable, no cost), above 0 the
+    block deforms and costs ``sensitivity`` per mm^2 of overlap.
+    ``stiffness``, ``damping``: the sim's spring stiffness and damping as multiples of
+    its calibrated foam (dimensionless, > 0).
+    """
+
+    sensitivity: float = 1.0
+    deformability: float = 1.0
+    stiffness: float = 1.0
+    damping: float = 1.0
+
+    @property
+    def rigid(self) -> bool:
+        return self.deformability == 0.0
+
+
+@dataclass(frozen=True, eq=False)
+class Block:
+    """A block of one material: a simple polygon ``(k, 2)`` in metres, world frame."""
+
+    name: str
+    polygon: np.ndarray
+    material: str
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """A ``width x height`` metre map rasterized at ``cell`` metres, with its blocks."""
+
+    width: float
+    height: float
+    cell: float
+    blocks: tuple[Block, ...]
+    materials: dict[str, Material] = field(default_factory=dict)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Grid shape ``(ny, nx)``."""
+        return (int(round(self.height / self.cell)), int(round(self.width / self.cell)))
+
+    def block(self, name: str) -> Block:
+        for b in self.blocks:
+            if b.name == name:
+                return b
+        raise KeyError(name)
+
+    def material_of(self, block: Block) -> Material:
+        return self.materials[block.material]
+
+    def with_blocks(self, blocks) -> "World":
+        return replace(self, blocks=tuple(blocks))
+
+    def deformable_blocks(self) -> tuple[Block, ...]:
+        return tuple(b for b in self.blocks if not self.material_of(b).rigid)
+
+    def rigid_blocks(self) -> tuple[Block, ...]:
+        return tuple(b for b in self.blocks if self.material_of(b).rigid)
+
+
+@dataclass(frozen=True)
+class MaterialGrids:
+    """The world rasterized: per cell, area-weighted.
+
+    ``sensitivity``: ``(ny, nx)`` float, sum over deformable blocks of covered fraction
+    times sensitivity (cost per mm^2 of overlap in that cell).
+    ``foam``: ``(ny, nx)`` float in ``[0, 1]``, covered fraction by deformable blocks.
+    ``rigid``: ``(ny, nx)`` bool, cells touched by a rigid obstacle.
+    """
+
+    sensitivity: np.ndarray
+    foam: np.ndarray
+    rigid: np.ndarray
+
+
+def rasterize(world: World, samples: int = 8) -> MaterialGrids:
+    """Rasterize ``world`` by area-weighted coverage (``samples^2`` points per cell)."""
+    shape = world.shape
+    sensitivity = np.zeros(shape)
+    foam = np.zeros(shape)
+    rigid = np.zeros(shape, dtype=bool)
+    for b in world.blocks:
+        cov = coverage(b.polygon, shape, world.cell, samples=samples)
+        material = world.material_of(b)
+        if material.rigid:
+            rigid |= cov > 0
+        else:
+            foam += cov
+            sensitivity += cov * material.sensitivity
+    return MaterialGrids(sensitivity, np.clip(foam, 0.0, 1.0), rigid)
