@@ -113,28 +113,34 @@ def cell_centres(shape: tuple[int, int], cell: float) -> np.ndarray:
 def coverage(polygon, shape: tuple[int, int], cell: float, origin=(0.0, 0.0), samples: int = 8) -> np.ndarray:
     """Fraction of each grid cell covered by a polygon, in ``[0, 1]``, shape ``shape``.
 
-    Area-weighted by ``samples x samples`` sub-cell points, so a rotated footprint has
-    no holes (snapping cell centres alone leaves holes near 45 degrees). ``origin`` is
-    the world position of the grid's corner ``(0, 0)``.
+    Area-weighted, so a rotated footprint has no holes (snapping cell centres alone
+    leaves holes near 45 degrees): each cell is cut into ``samples`` horizontal strips,
+    and on each strip's centre line the covered length is exact (scanline intervals of
+    the even-odd rule). ``origin`` is the world position of the grid's corner ``(0, 0)``.
 
     >>> coverage(rect_polygon(0, 0, 1.5, 1), (1, 2), 1.0, samples=4).tolist()
     [[1.0, 0.5]]
     """
     ny, nx = shape
-    offsets = (np.arange(samples) + 0.5) / samples * cell
-    xs = origin[0] + (np.arange(nx)[:, None] * cell + offsets[None, :]).ravel()
-    ys = origin[1] + (np.arange(ny)[:, None] * cell + offsets[None, :]).ravel()
-    poly = np.asarray(polygon, dtype=float)
-    # Only test sub-points inside the polygon's bounding box: footprints are small.
-    lo, hi = poly.min(axis=0), poly.max(axis=0)
-    ix = np.flatnonzero((xs >= lo[0]) & (xs <= hi[0]))
-    iy = np.flatnonzero((ys >= lo[1]) & (ys <= hi[1]))
-    fine = np.zeros((ny * samples, nx * samples), dtype=bool)
-    if len(ix) and len(iy):
-        gx, gy = np.meshgrid(xs[ix], ys[iy])
-        inside = points_in_polygon(np.stack([gx, gy], axis=-1), poly)
-        fine[np.ix_(iy, ix)] = inside
-    return fine.reshape(ny, samples, nx, samples).mean(axis=(1, 3))
+    poly = (np.asarray(polygon, dtype=float) - np.asarray(origin, dtype=float)) / cell
+    ys = (np.arange(ny * samples) + 0.5) / samples
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    straddles = (y0 <= ys[:, None]) != (y1 <= ys[:, None])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        crossings = np.where(straddles, x0 + (ys[:, None] - y0) * (x1 - x0) / (y1 - y0), np.inf)
+    crossings.sort(axis=1)
+    pairs = int(straddles.sum(axis=1).max()) // 2
+    if pairs == 0:
+        return np.zeros(shape)
+    starts = crossings[:, 0 : 2 * pairs : 2, None]
+    ends = crossings[:, 1 : 2 * pairs : 2, None]
+    lo = np.arange(nx, dtype=float)
+    with np.errstate(invalid="ignore"):
+        # Unused pairs are (inf, inf): min(inf, hi) - max(inf, lo) = -inf, clipped to 0.
+        covered = np.clip(np.minimum(ends, lo + 1) - np.maximum(starts, lo), 0.0, None)
+    covered = np.nan_to_num(covered, nan=0.0).sum(axis=1)
+    return covered.reshape(ny, samples, nx).mean(axis=1)
 
 
 def sample_polygon(polygon, spacing: float) -> np.ndarray:

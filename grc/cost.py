@@ -1,0 +1,112 @@
+"""The planner's cost space: footprint overlap with foam at every lattice state.
+
+Lattice state ``(ix, iy, k)`` is the pose ``(ix * cell, iy * cell, 2 pi k / K)``: the
+robot's reference point sits on a grid *vertex* (so the paper's start, cell (42, 5), is
+x = 0.21 m, the map's centre line). The cost of a state is the area of overlap between
+the footprint and foam, weighted by each block's sensitivity, in mm^2 — the same
+meaning as the executed cost (foam area compressed), so both share one plot. Footprint
+coverage is area-weighted (sub-sampled per cell), so rotated footprints have no holes.
+
+The whole volume is one correlation per heading (OpenCV's DFT-based ``filter2D``); a
+state is invalid (``inf``) when its footprint leaves the map or touches a rigid cell.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from grc.geometry import TAU, coverage, transform_points, wrap_angle
+from grc.world import MaterialGrids, World, rasterize
+
+
+@dataclass(frozen=True)
+class Footprints:
+    """Per-heading footprint kernels: ``kernels[k]`` is ``(2R+1, 2R+1)`` coverage in [0, 1];
+    entry ``[R + a, R + b]`` is cell ``(ix + b, iy + a)`` of a robot at state ``(ix, iy, k)``."""
+
+    kernels: np.ndarray
+    radius: int
+
+
+def footprint_kernels(footprint: np.ndarray, cell: float, headings: int, samples: int = 8) -> Footprints:
+    """Rasterize the footprint at each of ``headings`` headings, area-weighted."""
+    reach = float(np.max(np.linalg.norm(footprint, axis=1)))
+    radius = int(np.ceil(reach / cell)) + 1
+    size = 2 * radius + 1
+    kernels = np.empty((headings, size, size))
+    for k in range(headings):
+        poly = transform_points([radius * cell, radius * cell, TAU * k / headings], footprint)
+        kernels[k] = coverage(poly, (size, size), cell, samples=samples)
+    return Footprints(kernels, radius)
+
+
+@dataclass(frozen=True, eq=False)
+class CostVolume:
+    """Cost of every lattice state, ``cost[k, iy, ix]`` in mm^2, ``inf`` where invalid."""
+
+    cost: np.ndarray
+    cell: float
+    headings: int
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.cost.shape
+
+    def poses(self, indices) -> np.ndarray:
+        """Lattice indices ``(n, 3)`` as ``(ix, iy, k)`` to poses ``(n, 3)`` in metres/radians."""
+        idx = np.asarray(indices, dtype=float).reshape(-1, 3)
+        return np.c_[idx[:, 0] * self.cell, idx[:, 1] * self.cell, wrap_angle(TAU * idx[:, 2] / self.headings)]
+
+    def nearest(self, pose) -> tuple[int, int, int]:
+        """The lattice state nearest a pose."""
+        x, y, theta = np.asarray(pose, dtype=float)
+        k = int(round(theta / TAU * self.headings)) % self.headings
+        return (int(round(x / self.cell)), int(round(y / self.cell)), k)
+
+    def at(self, indices) -> np.ndarray:
+        """Cost of lattice states ``(n, 3)``."""
+        idx = np.asarray(indices, dtype=int).reshape(-1, 3)
+        return self.cost[idx[:, 2], idx[:, 1], idx[:, 0]]
+
+
+def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
+    """Same-size correlation with zero padding; anchor at the kernel's centre."""
+    return cv2.filter2D(image, cv2.CV_64F, kernel, borderType=cv2.BORDER_CONSTANT)
+
+
+def cost_volume(world: World, footprint: np.ndarray, headings: int, grids: MaterialGrids | None = None,
+                kernels: Footprints | None = None) -> CostVolume:
+    """The cost of every state of the ``(headings, ny + 1, nx + 1)`` vertex lattice of ``world``."""
+    grids = grids if grids is not None else rasterize(world)
+    kernels = kernels if kernels is not None else footprint_kernels(footprint, world.cell, headings)
+    ny, nx = world.shape
+    r = kernels.radius
+    cell_mm2 = (world.cell * 1e3) ** 2
+    # Pad by the kernel radius, outside the map counting as an obstacle. With the anchor at
+    # the kernel centre, output pixel (iy + r, ix + r) sums kernel[r + a, r + b] times
+    # padded cell (iy + r + a, ix + r + b), i.e. grid cell (ix + b, iy + a): the state's
+    # footprint. Vertex states run to ny and nx inclusive, hence one more padded row/column.
+    blocked = np.ones((ny + 2 * r + 1, nx + 2 * r + 1), dtype=np.uint8)
+    blocked[r : r + ny, r : r + nx] = grids.rigid
+    sens = np.zeros(blocked.shape)
+    sens[r : r + ny, r : r + nx] = grids.sensitivity
+    out = np.empty((headings, ny + 1, nx + 1))
+    crop = (slice(r, r + ny + 1), slice(r, r + nx + 1))
+    for k in range(headings):
+        kernel = kernels.kernels[k]
+        overlap = _correlate(sens, kernel)[crop]
+        # Touching an obstacle is a binary dilation by the footprint's support.
+        touches = cv2.dilate(blocked, (kernel > 0).astype(np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)[crop] > 0
+        # The DFT leaves ~1e-13 of round-off in free space; free space must cost exactly 0.
+        overlap[overlap < 1e-9] = 0.0
+        out[k] = np.where(touches, np.inf, overlap * cell_mm2)
+    return CostVolume(out, world.cell, headings)
+
+
+def state_cost(world: World, footprint: np.ndarray, pose, samples: int = 16) -> float:
+    """Overlap cost of one pose (any pose, not only lattice states), mm^2. For checks."""
+    cov = coverage(transform_points(pose, footprint), world.shape, world.cell, samples=samples)
+    return float((cov * rasterize(world, samples=samples).sensitivity).sum() * (world.cell * 1e3) ** 2)

@@ -1,0 +1,65 @@
+# The paper's foam test environment (Section IV), from the seed authors' planner:
+# 84 x 116 cells of 5 mm, eight foam blocks in three rows, an L-shaped robot going from
+# the bottom edge to the top. The real environment narrows and offsets each passage,
+# each more than the one before, and alters every block's shape a little; every
+# passage stays passable (the topology does not change).
+name: paper
+description: >
+  Foam test environment of "Improving Path Execution in Deformable Environments Using
+  Reactive Cost-space Control": three rows of foam blocks, three high-cost passages.
+
+map: {width: 0.42, height: 0.58, cell: 0.005}
+
+materials:
+  foam: {sensitivity: 1.0, deformability: 1.0, stiffness: 1.0, damping: 1.0}
+
+# Half-open cell rectangles [x0, x0+w) x [y0, y0+h), h = 16, as metres [x0, y0, w, h].
+blocks:
+  - {name: A1, rect: [0.000, 0.085, 0.080, 0.080]}
+  - {name: A2, rect: [0.150, 0.085, 0.100, 0.080]}
+  - {name: A3, rect: [0.340, 0.085, 0.080, 0.080]}
+  - {name: B1, rect: [0.000, 0.250, 0.175, 0.080]}
+  - {name: B2, rect: [0.245, 0.250, 0.175, 0.080]}
+  - {name: C1, rect: [0.000, 0.415, 0.080, 0.080]}
+  - {name: C2, rect: [0.170, 0.415, 0.100, 0.080]}
+  - {name: C3, rect: [0.340, 0.415, 0.080, 0.080]}
+
+robot:
+  # An 8 cm square with one 4 cm quadrant removed, robot frame, metres.
+  footprint: [[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020], [-0.055, 0.020]]
+
+start: [0.210, 0.025, 0.0]   # cell (42, 5), heading 0
+goal: [0.210, 0.520, 0.0]    # cell (42, 104), heading 0
+
+planner: {headings: 16, w: 0.5, heading_weight: 1.0}
+
+perturbations:
+  # Passage 1 (row A): offset a little.
+  - {op: narrow, between: [A1, A2], by: 0.000, shift: 0.008}
+  - {op: narrow, between: [A2, A3], by: 0.000, shift: -0.008}
+  # Passage 2 (row B): narrower and offset more.
+  - {op: narrow, between: [B1, B2], by: 0.006, shift: 0.012}
+  # Passage 3 (row C): narrowest and offset most.
+  - {op: narrow, between: [C1, C2], by: 0.010, shift: -0.016}
+  - {op: narrow, between: [C2, C3], by: 0.010, shift: 0.016}
+  # Every block's shape slightly altered.
+  - {op: jitter, blocks: [A1, A2, A3, B1, B2, C1, C2, C3], amplitude: 0.002, seed: 11}
+
+passages:
+  - {name: passage 1, region: [0.0, 0.030, 0.42, 0.185]}
+  - {name: passage 2, region: [0.0, 0.190, 0.42, 0.350]}
+  - {name: passage 3, region: [0.0, 0.355, 0.42, 0.515]}
+
+camera: {px_per_mm: 1.0, noise_std: 4.0}
+
+backend:
+  name: sim
+
+experiment:
+  runs: 10
+  seed: 2016
+  controllers:
+    - {name: open-loop, kind: open_loop}
+    - {name: grc-zero-step, kind: grc, lookahead: 0, alpha: 0.5}
+    - {name: grc-one-step, kind: grc, lookahead: 1, alpha: 0.5}
+    - {name: grc-zero-step-damped, kind: grc_damped, lookahead: 0, alpha: 0.5}
