@@ -100,8 +100,9 @@ def cost_volume(world: World, footprint: np.ndarray, headings: int, grids: Mater
         overlap = _correlate(sens, kernel)[crop]
         # Touching an obstacle is a binary dilation by the footprint's support.
         touches = cv2.dilate(blocked, (kernel > 0).astype(np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)[crop] > 0
-        # The DFT leaves ~1e-13 of round-off in free space; free space must cost exactly 0.
-        overlap[overlap < 1e-9] = 0.0
+        # The DFT leaves up to ~1e-7 cells of round-off in free space, which would break
+        # exact cost ties in the planner; free space must cost exactly 0.
+        overlap[overlap < 1e-6] = 0.0
         out[k] = np.where(touches, np.inf, overlap * cell_mm2)
     return CostVolume(out, world.cell, headings)
 
