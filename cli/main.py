@@ -159,5 +159,150 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
         figures.plan_figure(s, p, png)
 
 
+# ---------------------------------------------------------------- run
+
+
+DEFAULT_SCENARIO = "paper"
+
+
+def progress_printer(total: int, quiet: bool):
+    """A progress bar with ETA on a terminal; silent otherwise or with --quiet."""
+    if quiet or not sys.stderr.isatty() or total == 0:
+        return None
+    return click.progressbar(length=total, label="executions", show_eta=True, show_pos=True, file=sys.stderr)
+
+
+def print_table(rows: list[dict]) -> None:
+    if not rows:
+        return
+    click.echo(f"{'controller':<24} {'runs':>4} {'aborted':>7} {'mean mm2':>10} {'min':>10} {'max':>10} {'vs open loop':>12}")
+    for r in rows:
+        ratio = "" if r["ratio"] != r["ratio"] else f"{r['ratio']:.2f}"
+        click.echo(f"{r['controller']:<24} {r['runs']:>4} {r['aborted']:>7} {r['mean']:>10.0f} {r['min']:>10.0f} "
+                   f"{r['max']:>10.0f} {ratio:>12}")
+
+
+@main.command()
+@click.argument("scenario_file", metavar="[SCENARIO]", required=False, default=DEFAULT_SCENARIO)
+@click.option("--controller", "controller_names", multiple=True, metavar="NAME",
+              help="Run only these controllers of the scenario (repeatable).")
+@click.option("--runs", type=click.IntRange(min=1), help="Executions per controller (default: the scenario's).")
+@click.option("--seed", type=click.IntRange(min=0), help="Base seed (default: the scenario's).")
+@click.option("--backend", type=click.Choice(["sim", "pr2"]), help="Backend (default: the scenario's).")
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("logs"), show_default=True,
+              help="Log folder; logs go to OUT/<scenario>/<controller>/run-NNN.mcap.")
+@click.option("--workers", type=click.IntRange(min=1), help="Parallel executions (default: the machine's cores).")
+@click.option("--executor", type=click.Choice(["process", "dask"]), default="process", show_default=True,
+              help="Where executions run: local processes, or a Dask cluster.")
+@click.option("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 (default: a local cluster).")
+@click.option("--resume", is_flag=True, help="Require an existing experiment folder and finish it.")
+@click.option("--camera-every", type=click.IntRange(min=0), default=10, show_default=True,
+              help="Log a camera frame every K states (0: none).")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+def run(scenario_file, controller_names, runs, seed, backend, out, workers, executor, scheduler, resume,
+        camera_every, quiet) -> None:
+    """Plan SCENARIO once, then execute it with each controller, logging every execution.
+
+    With no SCENARIO, runs the paper's experiment (scenarios/paper.yaml) into logs/paper/.
+    A rerun of the same experiment resumes: complete logs are kept, missing ones are run.
+    """
+    from grc import experiment
+
+    s = load_scenario(scenario_file)
+    controllers = s.controllers
+    if controller_names:
+        known = {c.name: c for c in s.controllers}
+        unknown = [n for n in controller_names if n not in known]
+        if unknown:
+            raise click.BadParameter(f"{', '.join(unknown)} not in {s.source} (known: {', '.join(known)})",
+                                     param_hint="--controller")
+        controllers = tuple(known[n] for n in dict.fromkeys(controller_names))
+    exp_dir, tasks = experiment.prepare(s, out, controllers, runs, seed)
+    if resume and not exp_dir.exists():
+        raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")
+    base_seed = s.seed if seed is None else seed
+    options = experiment.Options(backend=backend or s.backend.name, camera_every=camera_every)
+    todo = experiment.pending(tasks)
+    click.echo(f"{s.name}: {len(tasks)} executions ({len(controllers)} controllers x {len(tasks) // len(controllers)}), "
+               f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)
+    pool = experiment.make_executor(executor, workers or experiment.default_workers(), scheduler) if todo else None
+    bar = progress_printer(len(todo), quiet)
+    failures: list[str] = []
+
+    def on_done(task, summary):
+        if summary.get("status") != "complete":
+            failures.append(f"{task.path}: {summary.get('reason')}")
+        if bar is not None:
+            bar.update(1)
+
+    try:
+        if bar is not None:
+            bar.__enter__()
+        outcome = experiment.run_experiment(s, exp_dir, tasks, options, base_seed=base_seed, executor=pool,
+                                            on_done=on_done)
+    except KeyboardInterrupt:
+        click.echo(f"\ninterrupted: complete logs are kept in {exp_dir}; resume with: "
+                   f"grc run {scenario_file} --out {out} --resume", err=True)
+        sys.exit(130)
+    finally:
+        if bar is not None:
+            bar.__exit__(None, None, None)
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
+    print_table(outcome.table)
+    click.echo(f"{outcome.completed + outcome.aborted} executed, {outcome.skipped} kept, "
+               f"{outcome.aborted} aborted in {outcome.wall_s:.1f} s -> {exp_dir}", err=True)
+    for f in failures:
+        click.echo(f"aborted: {f}", err=True)
+    if outcome.aborted:
+        sys.exit(1)
+
+
+# ---------------------------------------------------------------- logs
+
+
+@main.group()
+def logs() -> None:
+    """Inspect or repair MCAP run logs."""
+
+
+@logs.command("show")
+@click.argument("run_file", metavar="RUN.mcap", type=click.Path(exists=True, dir_okay=False))
+def logs_show(run_file: str) -> None:
+    """Print a summary of one run log."""
+    from grc import logs as grc_logs
+
+    click.echo(grc_logs.describe(run_file))
+
+
+@logs.command("recover")
+@click.argument("run_file", metavar="RUN.mcap", type=click.Path(exists=True, dir_okay=False))
+@click.option("--out", type=click.Path(dir_okay=False), help="Where to write (default: beside it, .recovered.mcap).")
+def logs_recover(run_file: str, out: str | None) -> None:
+    """Rebuild the index of a truncated log (e.g. a .part left by a killed run)."""
+    from grc import logs as grc_logs
+
+    click.echo(f"recovered -> {grc_logs.recover(run_file, out)}")
+
+
+# ---------------------------------------------------------------- serve-sim
+
+
+@main.command("serve-sim")
+@click.argument("scenario_file", metavar="SCENARIO")
+@click.option("--host", default="127.0.0.1", show_default=True, help="Address to bind (loopback by default).")
+@click.option("--port", type=click.IntRange(0, 65535), default=9090, show_default=True)
+def serve_sim(scenario_file: str, host: str, port: int) -> None:
+    """Serve a simulated PR2 (rosbridge v2 protocol) backed by the sim backend of SCENARIO."""
+    from grc import simpr2
+
+    s = load_scenario(scenario_file)
+    click.echo(f"simulated PR2 for {s.name} on ws://{host}:{port} (Ctrl-C to stop)", err=True)
+    try:
+        simpr2.serve(s, host=host, port=port)
+    except KeyboardInterrupt:
+        click.echo("stopped", err=True)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -308,7 +308,7 @@ def build(spec: ScenarioSpec, source: str) -> Scenario:
     names = [b.name for b in spec.blocks]
     for i, b in enumerate(spec.blocks):
         where = f"blocks[{i}]"
-        require(names.count(b.name) == 1, f"{where}.name", f"duplicate block name {b.name!r}")
+        require(b.name not in names[:i], f"{where}.name", f"duplicate block name {b.name!r}")
         require(b.material in materials, f"{where}.material",
                 f"unknown material {b.material!r} (defined: {', '.join(materials) or 'none'})")
         poly = b.to_polygon()
@@ -342,7 +342,7 @@ def build(spec: ScenarioSpec, source: str) -> Scenario:
     )
     cnames = [c.name for c in controllers]
     for i, c in enumerate(controllers):
-        require(cnames.count(c.name) == 1, f"experiment.controllers[{i}].name", f"duplicate controller {c.name!r}")
+        require(c.name not in cnames[:i], f"experiment.controllers[{i}].name", f"duplicate controller {c.name!r}")
     perception = from_mapping(PerceptionSettings, spec.perception, "perception")
 
     resolved = to_mapping(spec)
@@ -362,7 +362,9 @@ def build(spec: ScenarioSpec, source: str) -> Scenario:
 def _check_pose(label: str, pose: np.ndarray, footprint: np.ndarray, world: World) -> None:
     """The robot at ``pose`` must lie inside the map and clear of rigid obstacles."""
     corners = transform_points(pose, footprint)
-    inside = (corners >= 0).all() and (corners[:, 0] <= world.width).all() and (corners[:, 1] <= world.height).all()
+    tol = 1e-9  # a footprint flush with the map's edge is inside
+    inside = ((corners >= -tol).all() and (corners[:, 0] <= world.width + tol).all()
+              and (corners[:, 1] <= world.height + tol).all())
     require(bool(inside), label, f"the robot at {pose.tolist()} is not inside the {world.width} x {world.height} m map")
     for b in world.rigid_blocks():
         hit = points_in_polygon(corners, b.polygon).any() or points_in_polygon(b.polygon, corners).any()

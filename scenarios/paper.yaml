@@ -34,9 +34,9 @@ goal: [0.210, 0.520, 0.0]    # cell (42, 104), heading 0
 planner: {headings: 16, w: 0.5, heading_weight: 1.0}
 
 perturbations:
-  # Passage 1 (row A): offset a little.
-  - {op: narrow, between: [A1, A2], by: 0.000, shift: 0.008}
-  - {op: narrow, between: [A2, A3], by: 0.000, shift: -0.008}
+  # Passage 1 (row A): both gaps a little narrower.
+  - {op: narrow, between: [A1, A2], by: 0.008, shift: 0.000}
+  - {op: narrow, between: [A2, A3], by: 0.008, shift: 0.000}
   # Passage 2 (row B): narrower and offset more.
   - {op: narrow, between: [B1, B2], by: 0.006, shift: 0.012}
   # Passage 3 (row C): narrowest and offset most.

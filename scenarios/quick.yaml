@@ -3,7 +3,7 @@
 name: quick
 description: One narrowed and offset passage; a short path; for CI and smoke tests.
 
-map: {width: 0.24, height: 0.24, cell: 0.005}
+map: {width: 0.24, height: 0.26, cell: 0.005}
 
 materials:
   foam: {sensitivity: 1.0}

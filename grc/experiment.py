@@ -1,0 +1,353 @@
+"""Experiments: plan once, then execute every (controller, repetition) pair and log it.
+
+The fan-out is written against ``concurrent.futures.Executor``: inline for one worker,
+a process pool for several, or a Dask cluster (``distributed``, optional) beyond one
+machine. Every execution is a pure function of (scenario, plan, controller, seed), and
+seeds come from ``numpy.random.SeedSequence`` over (base seed, controller, repetition),
+so the logs are the same whatever runs them.
+
+Layout of an experiment folder ``<out>/<scenario>/``::
+
+    scenario.yaml     the resolved scenario (every default filled in)
+    plan.json         the plan, reused while the scenario's hash is unchanged
+    provenance.json   grc version, git commit, packages, host, seeds, status
+    <controller>/run-NNN.mcap   one log per execution
+
+A rerun of the same experiment resumes: complete logs are kept as they are, only the
+missing executions run (``.part`` files of killed runs are started afresh).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import time
+import zlib
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+from grc import __version__
+from grc.control import ControllerSpec
+from grc.errors import GrcError
+from grc.plans import Plan, plan_scenario
+from grc.scenario import Scenario
+
+
+@dataclass(frozen=True)
+class Task:
+    """One execution: ``controller`` at repetition ``run`` with ``seed``, logged to ``path``."""
+
+    controller: ControllerSpec
+    run: int
+    seed: int
+    path: Path
+
+
+@dataclass(frozen=True)
+class Options:
+    """How executions run. ``camera_every``: log a camera frame every K steps (0: never)."""
+
+    backend: str = "sim"
+    camera_every: int = 10
+    backend_options: dict[str, Any] = field(default_factory=dict)
+
+
+def run_seed(base_seed: int, controller: str, run: int) -> int:
+    """The seed of one execution, from the base seed, controller name and repetition.
+
+    >>> run_seed(0, "open-loop", 0) == run_seed(0, "open-loop", 0) != run_seed(0, "open-loop", 1)
+    True
+    """
+    key = zlib.crc32(controller.encode("utf-8"))
+    return int(np.random.SeedSequence([base_seed, key, run]).generate_state(1, np.uint32)[0])
+
+
+def experiment_dir(out: Path, scenario: Scenario) -> Path:
+    return Path(out) / scenario.name
+
+
+def tasks_for(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ...], runs: int, base_seed: int) -> list[Task]:
+    from grc.logs import run_path
+
+    return [
+        Task(c, r, run_seed(base_seed, c.name, r), run_path(out, scenario.name, c.name, r))
+        for c in controllers
+        for r in range(runs)
+    ]
+
+
+def pending(tasks: list[Task]) -> list[Task]:
+    """Tasks whose log is not complete yet."""
+    from grc.logs import is_complete
+
+    return [t for t in tasks if not is_complete(t.path)]
+
+
+# ---------------------------------------------------------------- the experiment folder
+
+
+def check_compatible(exp_dir: Path, scenario: Scenario, base_seed: int) -> None:
+    """Refuse to mix logs of another scenario version or base seed into an experiment folder."""
+    prov = exp_dir / "provenance.json"
+    if not prov.exists():
+        return
+    try:
+        old = json.loads(prov.read_text())
+    except (OSError, ValueError):
+        return
+    if old.get("scenario_sha256") not in (None, scenario.sha256):
+        raise UsageError(f"{exp_dir} holds logs of a different version of scenario {scenario.name!r}; "
+                         "use another --out, or move that folder away")
+    if old.get("seed") not in (None, base_seed):
+        raise UsageError(f"{exp_dir} holds logs made with base seed {old['seed']}, not {base_seed}; "
+                         "use another --out, or the same --seed")
+
+
+class UsageError(GrcError):
+    """Bad usage: exit status 2, nothing written."""
+
+    exit_code = 2
+
+
+def cached_plan(exp_dir: Path, scenario: Scenario) -> Plan | None:
+    """The experiment's plan from ``plan.json``, if it was made for this scenario's hash."""
+    try:
+        data = json.loads((exp_dir / "plan.json").read_text())
+        if data.get("scenario_sha256") == scenario.sha256:
+            return Plan.from_json(data)
+    except (OSError, ValueError, KeyError):
+        pass
+    return None
+
+
+def write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def git_state() -> dict[str, Any]:
+    """Commit and dirty flag of the grc checkout, if it is one."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    if commit.returncode != 0:
+        return {"commit": None, "dirty": None}
+    return {"commit": commit.stdout.strip(), "dirty": bool(dirty.stdout.strip())}
+
+
+def package_versions() -> dict[str, str]:
+    from importlib import metadata
+
+    names = ["numpy", "pymunk", "opencv-python-headless", "mcap", "pandas", "matplotlib", "numba", "click", "pyyaml"]
+    versions = {}
+    for n in names:
+        try:
+            versions[n] = metadata.version(n)
+        except metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+def provenance(scenario: Scenario, base_seed: int, options: Options, status: str, counts: dict[str, int]) -> dict[str, Any]:
+    return {
+        "grc_version": __version__,
+        "git": git_state(),
+        "packages": package_versions(),
+        "python": sys.version.split()[0],
+        "host": platform.node(),
+        "platform": platform.platform(),
+        "scenario": scenario.name,
+        "scenario_source": scenario.source,
+        "scenario_sha256": scenario.sha256,
+        "seed": base_seed,
+        "backend": options.backend,
+        "status": status,
+        "runs": counts,
+        "updated": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+
+
+# ---------------------------------------------------------------- executors
+
+
+def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Executor | None:
+    """``None`` means run inline in this process (one worker, simplest to debug)."""
+    if kind == "dask":
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise UsageError("--executor dask needs the 'distributed' extra: pip install 'grc[distributed]'") from None
+        client = Client(scheduler) if scheduler else Client(LocalCluster(n_workers=workers, threads_per_worker=1,
+                                                                          processes=True, dashboard_address=None))
+        return _DaskExecutor(client)
+    if workers <= 1:
+        return None
+    import multiprocessing
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+class _DaskExecutor(Executor):
+    """A Dask client as a ``concurrent.futures.Executor`` that also closes the client."""
+
+    def __init__(self, client):
+        self.client = client
+        self._inner = client.get_executor(pure=False)
+
+    def submit(self, fn, /, *args, **kwargs):
+        return self._inner.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False):
+        self._inner.shutdown(wait=wait)
+        cluster = getattr(self.client, "cluster", None)
+        self.client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def execute_task(scenario: Scenario, plan: Plan, task: Task, options: Options) -> dict[str, Any]:
+    """Run one execution and write its log; returns its summary. Runs in a worker."""
+    from grc.execute import execute_logged
+
+    return execute_logged(scenario, plan, task, options)
+
+
+def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Options, executor: Executor | None,
+              on_done: Callable[[Task, dict[str, Any]], None]) -> None:
+    """Execute ``tasks`` inline or on ``executor``, calling ``on_done`` as each finishes."""
+    if executor is None:
+        for t in tasks:
+            on_done(t, execute_task(scenario, plan, t, options))
+        return
+    futures: dict[Future, Task] = {executor.submit(execute_task, scenario, plan, t, options): t for t in tasks}
+    try:
+        for f in as_completed(futures):
+            on_done(futures[f], f.result())
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
+
+
+def discard_partial(exp_dir: Path) -> list[Path]:
+    """Remove ``.part`` logs left by an interrupted or killed run."""
+    removed = []
+    for p in exp_dir.glob("*/run-*.mcap.part"):
+        try:
+            p.unlink()
+            removed.append(p)
+        except OSError:
+            pass
+    return removed
+
+
+def iter_summaries(exp_dir: Path) -> Iterator[dict[str, Any]]:
+    from grc.logs import read_meta, read_summary
+
+    for p in sorted(exp_dir.glob("*/run-*.mcap")):
+        meta, summary = read_meta(p), read_summary(p)
+        if summary is not None:
+            yield {"controller": meta["controller"]["name"], "kind": meta["controller"]["kind"], **summary}
+
+
+def cost_table(exp_dir: Path, controllers: list[str]) -> list[dict[str, Any]]:
+    """Per controller: executions, mean/min/max total cost, ratio of the mean to open loop's."""
+    by: dict[str, list[dict[str, Any]]] = {}
+    for s in iter_summaries(exp_dir):
+        by.setdefault(s["controller"], []).append(s)
+    rows = []
+    baseline = None
+    for name in controllers + sorted(set(by) - set(controllers)):
+        runs = by.get(name, [])
+        if not runs:
+            continue
+        costs = np.array([r["total_cost"] for r in runs], dtype=float)
+        row = {"controller": name, "kind": runs[0]["kind"], "runs": len(runs),
+               "aborted": sum(r["status"] != "complete" for r in runs),
+               "mean": float(costs.mean()), "min": float(costs.min()), "max": float(costs.max())}
+        if row["kind"] == "open_loop" and baseline is None:
+            baseline = row["mean"]
+        rows.append(row)
+    for row in rows:
+        row["ratio"] = row["mean"] / baseline if baseline else float("nan")
+    return rows
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+
+
+@dataclass
+class Outcome:
+    """What a ``run_experiment`` did: counts and the per-controller cost table."""
+
+    exp_dir: Path
+    total: int
+    skipped: int
+    completed: int = 0
+    aborted: int = 0
+    table: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+
+def prepare(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ...] | None = None,
+            runs: int | None = None, base_seed: int | None = None) -> tuple[Path, list[Task]]:
+    """Check the experiment folder and list its tasks; writes nothing."""
+    exp_dir = experiment_dir(out, scenario)
+    base_seed = scenario.seed if base_seed is None else base_seed
+    check_compatible(exp_dir, scenario, base_seed)
+    controllers = controllers if controllers is not None else scenario.controllers
+    runs = scenario.runs if runs is None else runs
+    return exp_dir, tasks_for(scenario, out, controllers, runs, base_seed)
+
+
+def run_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
+                   executor: Executor | None = None, on_done: Callable[[Task, dict[str, Any]], None] | None = None,
+                   plan: Plan | None = None) -> Outcome:
+    """Plan (or reuse the plan), then execute the tasks whose logs are not complete."""
+    import yaml
+
+    t0 = time.perf_counter()
+    todo = pending(tasks)
+    outcome = Outcome(exp_dir, total=len(tasks), skipped=len(tasks) - len(todo))
+    # Plan before writing anything: a scenario that cannot be planned leaves no folder.
+    plan = plan or cached_plan(exp_dir, scenario) or plan_scenario(scenario)
+    exp_dir.mkdir(parents=True, exist_ok=True)
+    write_atomic(exp_dir / "scenario.yaml", yaml.safe_dump(scenario.resolved, sort_keys=False))
+    write_atomic(exp_dir / "plan.json", json.dumps({**plan.to_json(), "scenario_sha256": scenario.sha256}, indent=1))
+    discard_partial(exp_dir)
+    counts = {"total": len(tasks), "complete": outcome.skipped}
+    write_atomic(exp_dir / "provenance.json", json.dumps(provenance(scenario, base_seed, options, "running", counts), indent=1))
+
+    def done(task: Task, summary: dict[str, Any]) -> None:
+        if summary.get("status") == "complete":
+            outcome.completed += 1
+        else:
+            outcome.aborted += 1
+        if on_done is not None:
+            on_done(task, summary)
+
+    status = "interrupted"
+    try:
+        run_tasks(scenario, plan, todo, options, executor, done)
+        status = "complete" if outcome.aborted == 0 else "failed"
+    finally:
+        discard_partial(exp_dir)
+        counts = {"total": len(tasks), "complete": outcome.skipped + outcome.completed, "aborted": outcome.aborted}
+        write_atomic(exp_dir / "provenance.json", json.dumps(provenance(scenario, base_seed, options, status, counts), indent=1))
+    outcome.table = cost_table(exp_dir, list(dict.fromkeys(t.controller.name for t in tasks)))
+    outcome.wall_s = time.perf_counter() - t0
+    return outcome

@@ -1,0 +1,101 @@
+"""The command line: exit codes, clear errors, nothing written on bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from cli.main import main
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK = str(ROOT / "scenarios" / "quick.yaml")
+
+
+def invoke(*args):
+    return CliRunner().invoke(main, list(args), catch_exceptions=False)
+
+
+def test_help_is_fast_and_light():
+    code = ("import sys, cli.main; heavy = {'pymunk', 'cv2', 'matplotlib', 'pandas', 'numba', 'mcap'} & set(sys.modules);"
+            "print(sorted(heavy))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
+
+
+def test_scenarios_validate_shipped():
+    r = invoke("scenarios", "validate", *sorted(str(p) for p in (ROOT / "scenarios").glob("*.yaml")))
+    assert r.exit_code == 0 and r.output.count("ok") == len(list((ROOT / "scenarios").glob("*.yaml")))
+
+
+def test_scenarios_show_fills_defaults():
+    r = invoke("scenarios", "show", QUICK)
+    assert r.exit_code == 0
+    assert "noise_floor_frames" in r.output and "heading_weight" in r.output
+
+
+def test_scenarios_schema_is_json():
+    r = invoke("scenarios", "schema")
+    schema = json.loads(r.output)
+    assert schema["properties"]["map"]["required"] == ["width", "height", "cell"]
+
+
+def test_scenarios_list_names_shipped():
+    r = invoke("scenarios", "list")
+    assert "paper" in r.output and "quick" in r.output
+
+
+HOSTILE = {
+    "broken.yaml": b"name: [unclosed\n",
+    "list.yaml": b"- a\n- b\n",
+    "unknown.yaml": b"name: x\nmap: {width: 0.2, height: 0.2, cell: 0.005}\nblocks: []\nstart: [0.1, 0.05, 0]\ngoal: [0.1, 0.1, 0]\ncolour: red\n",
+    "binary.yaml": bytes(range(256)) * 4,
+    "object.yaml": b"name: !!python/object/apply:os.system ['touch /tmp/grc-pwned']\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(HOSTILE))
+@pytest.mark.parametrize("command", [["plan"], ["run"], ["scenarios", "validate"], ["scenarios", "show"]])
+def test_hostile_scenarios_exit_2_without_traceback_or_output(tmp_path, name, command):
+    bad = tmp_path / name
+    bad.write_bytes(HOSTILE[name])
+    out = tmp_path / "out"
+    extra = ["--out", str(out / "plan.json")] if command == ["plan"] else ["--out", str(out)] if command == ["run"] else []
+    r = CliRunner().invoke(main, [*command, str(bad), *extra])
+    assert r.exit_code == 2, r.output
+    assert "Traceback" not in r.output
+    assert str(bad) in r.output
+    assert not out.exists()
+    assert not Path("/tmp/grc-pwned").exists()
+
+
+def test_unknown_key_names_the_field(tmp_path):
+    bad = tmp_path / "unknown.yaml"
+    bad.write_bytes(HOSTILE["unknown.yaml"])
+    r = CliRunner().invoke(main, ["scenarios", "validate", str(bad)])
+    assert "colour: unknown key" in r.output
+
+
+def test_plan_writes_json_with_contract_keys_and_png(tmp_path):
+    r = invoke("plan", QUICK, "--out", str(tmp_path / "plan.json"), "--png", str(tmp_path / "plan.png"))
+    assert r.exit_code == 0, r.output
+    plan = json.loads((tmp_path / "plan.json").read_text())
+    assert {"states", "planned_cost", "length", "cost", "value", "w"} <= set(plan)
+    assert len(plan["states"]) == len(plan["planned_cost"]) > 2
+    assert (tmp_path / "plan.png").stat().st_size > 1000
+
+
+def test_plan_pareto_front(tmp_path):
+    r = invoke("plan", QUICK, "--pareto", "0:1:5", "--out", str(tmp_path / "front.json"))
+    assert r.exit_code == 0, r.output
+    front = json.loads((tmp_path / "front.json").read_text())
+    lengths = [p["length"] for p in front]
+    costs = [p["cost"] for p in front]
+    assert lengths == sorted(lengths) and costs == sorted(costs, reverse=True)
+
+
+def test_bad_pareto_is_usage_error():
+    r = CliRunner().invoke(main, ["plan", QUICK, "--pareto", "0:2"])
+    assert r.exit_code == 2 and "--pareto" in r.output
