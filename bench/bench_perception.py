@@ -1,0 +1,142 @@
+"""Benchmark of one perception cycle: segmentation, area cost, SDF and gradient at one pose.
+
+Run as a script: ``python bench/bench_perception.py`` (``--reps N``). Not part of the
+test run. Prints the median (and 90th percentile) time of each stage and of the whole
+cycle at 1 and 2 px/mm, then the accuracy and speed of the three distance-transform
+masks on an analytic disk.
+
+The frame is paper-sized (0.42 x 0.58 m) with the paper's foam blocks: three rows of
+rectangles at y = 85-165, 250-330 and 415-495 mm with 70-90 mm gaps, drawn in the sim's
+colours with Gaussian noise (std 4). The L-shaped robot is pressed into block A2 (the foam
+cleared round it), and the gradient is taken one step ahead (one-step lookahead).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numpy as np
+
+from grc.calibration import Calibration
+from grc.geometry import points_in_polygon, transform_points
+from grc.perception import (
+    PerceptionSettings,
+    calibrate,
+    config_gradient,
+    footprint_samples,
+    observe,
+    segment,
+    signed_distance,
+)
+
+PLANE = (0.42, 0.58)
+# (x0, y0, x1, y1), metres: the paper's three rows.
+BLOCKS = [
+    (0.000, 0.085, 0.080, 0.165), (0.150, 0.085, 0.250, 0.165), (0.340, 0.085, 0.420, 0.165),
+    (0.000, 0.250, 0.175, 0.330), (0.245, 0.250, 0.420, 0.330),
+    (0.000, 0.415, 0.080, 0.495), (0.170, 0.415, 0.270, 0.495), (0.340, 0.415, 0.420, 0.495),
+]  # fmt: skip
+FOOTPRINT = np.array(
+    [[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020], [-0.055, 0.020]]
+)
+FOAM, ROBOT, BACKGROUND = (60, 150, 235), (90, 80, 70), (225, 225, 225)
+START = np.array([0.210, 0.025, 0.0])
+PRESSED = np.array([0.175, 0.070, 0.15])  # the robot 45 mm into block A2, foam pushed back
+AHEAD = PRESSED + [0.0, 0.005, 0.0]  # Q_n, one 5 mm step ahead
+METRIC = (1.0, 1.0, 0.05)
+
+
+def render(cal: Calibration, pose: np.ndarray, rng: np.random.Generator, pressed: bool) -> np.ndarray:
+    """A noisy frame: foam blocks, then the robot on top; ``pressed`` clears the foam
+    from a 3 mm band round the robot, as if it had pushed the foam back."""
+    w, h = cal.image_size
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = BACKGROUND
+    s = cal.px_per_m
+    for x0, y0, x1, y1 in BLOCKS:
+        img[int(np.ceil(y0 * s)) : int(np.ceil(y1 * s)), int(np.ceil(x0 * s)) : int(np.ceil(x1 * s))] = FOAM
+    v, u = np.mgrid[0:h, 0:w]
+    robot = points_in_polygon(np.stack([u, v], axis=-1), cal.to_pixels(transform_points(pose, FOOTPRINT)))
+    if pressed:
+        r = int(round(0.003 * s))
+        band = cv2.dilate(robot.view(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        img[band.view(bool)] = BACKGROUND
+    img[robot] = ROBOT
+    return np.clip(img + rng.normal(0.0, 4.0, img.shape), 0, 255).astype(np.uint8)
+
+
+def timed(fn, reps: int) -> np.ndarray:
+    fn()
+    out = np.empty(reps)
+    for i in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - t0
+    return out * 1e3
+
+
+def cycle_bench(px_per_mm: float, reps: int) -> None:
+    cal = Calibration.scaled(px_per_mm * 1000.0, PLANE)
+    settings = PerceptionSettings()
+    rng = np.random.default_rng(0)
+    model = calibrate([render(cal, START, rng, False) for _ in range(5)], cal, settings, foam_bgr=FOAM)
+    frame = render(cal, PRESSED, rng, True)
+    points = footprint_samples(FOOTPRINT, settings)
+    view = observe(frame, model)
+    g = config_gradient(view, points, AHEAD, settings, METRIC)
+
+    def cycle():
+        v = observe(frame, model)
+        return config_gradient(v, points, AHEAD, settings, METRIC)
+
+    stages = {
+        "segment": timed(lambda: segment(frame, model.segmentation), reps),
+        "observe (segment + area)": timed(lambda: observe(frame, model), reps),
+        "gradient (window SDF + push)": timed(lambda: config_gradient(view, points, AHEAD, settings, METRIC), reps),
+        "cycle": timed(cycle, reps),
+        "full-frame SDF, for scale": timed(lambda: signed_distance(view.mask, cal), max(10, reps // 5)),
+    }
+    w, h = cal.image_size
+    print(f"\n{px_per_mm:g} px/mm, {w}x{h} px, {len(points)} sample points, {reps} reps")
+    for name, t in stages.items():
+        print(f"  {name:30s} median {np.median(t):6.2f} ms   p90 {np.percentile(t, 90):6.2f} ms")
+    print(
+        f"  cost {view.cost_mm2:.0f} mm^2 (dead band {model.reference.dead_band_mm2:.1f}); gradient "
+        f"[{g.vector[0] * 1e3:.2f} mm, {g.vector[1] * 1e3:.2f} mm, {np.degrees(g.vector[2]):.2f} deg], "
+        f"{g.active} active, depth {g.max_depth * 1e3:.1f} mm"
+    )
+
+
+def mask_bench(reps: int) -> None:
+    """Error of each distance-transform mask against an analytic disk, and full-frame speed."""
+    h, w = 580, 420
+    v, u = np.mgrid[0:h, 0:w]
+    dist = np.hypot(u - 210.3, v - 290.7) - 120.4
+    mask = dist < 0
+    cal = Calibration.scaled(1000.0, PLANE)
+    print("\ndistance transform masks (1 px/mm, disk r = 120.4 px; errors in px)")
+    for code in (3, 5, "precise"):
+        field = signed_distance(mask, cal, sdf_mask=code)
+        err = np.abs(field.values * 1000.0 - dist)
+        near = np.abs(dist) < 20
+        t = timed(lambda: signed_distance(mask, cal, sdf_mask=code), reps)
+        print(
+            f"  {str(code):8s} max error {err.max():5.2f} (within 20 px: {err[near].max():4.2f})   "
+            f"full frame median {np.median(t):5.2f} ms"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--reps", type=int, default=200)
+    args = parser.parse_args()
+    print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads")
+    for px_per_mm in (1.0, 2.0):
+        cycle_bench(px_per_mm, args.reps)
+    mask_bench(max(10, args.reps // 10))
+
+
+if __name__ == "__main__":
+    main()

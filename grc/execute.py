@@ -1,0 +1,272 @@
+"""One execution: the sense -> correct -> move -> measure loop, logged as it goes.
+
+The loop sees only what a real robot would: camera frames and the measured pose. At
+state n it segments the newest frame, asks the controller where to take the gradient
+(the current pose for zero-step lookahead, the planned ``Q_n`` for one-step), computes
+the configuration-space gradient there from the frame's foam mask, lets the controller
+correct ``Q_n`` into ``Q*_n``, moves, and measures the incremental cost on the frame
+taken after the move (reference visible foam area minus visible area, mm^2). That frame
+is the next state's sensing frame.
+
+Derived measures, all from the camera and the measured pose:
+
+- ``lateral`` (m): signed offset of the reached position from the planned one,
+  perpendicular to the planned direction of travel (positive to the left).
+- ``penetration`` (m): deepest point of the footprint at the reached pose inside the
+  *undeformed* foam (the reference frame's mask): how far the robot pushed in.
+- ``oscillation`` (m): total variation of ``lateral`` over the execution,
+  sum of ``|lateral_n - lateral_{n-1}|``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from grc import __version__, control, perception
+from grc.backends import Backend, Frame
+from grc.errors import BackendError, GrcError
+from grc.geometry import transform_points, wrap_angle
+from grc.plans import Plan
+from grc.scenario import Scenario
+
+TIMERS = ("physics", "camera", "perception", "control", "logging")
+
+
+@dataclass
+class Timings:
+    """Wall seconds spent per part of the loop."""
+
+    seconds: dict[str, float] = field(default_factory=lambda: dict.fromkeys(TIMERS, 0.0))
+
+    def add(self, part: str, since: float) -> float:
+        now = time.perf_counter()
+        self.seconds[part] += now - since
+        return now
+
+
+def path_normals(path: np.ndarray) -> np.ndarray:
+    """Unit left normals ``(N + 1, 2)`` of the planned direction of travel at each state.
+
+    The direction is the central difference of the planned positions (one-sided at the
+    ends); a state where the path only turns on the spot has a zero normal.
+    """
+    xy = path[:, :2]
+    tangent = np.gradient(xy, axis=0) if len(xy) > 1 else np.zeros_like(xy)
+    norm = np.linalg.norm(tangent, axis=1, keepdims=True)
+    unit = np.divide(tangent, norm, out=np.zeros_like(tangent), where=norm > 0)
+    return np.c_[-unit[:, 1], unit[:, 0]]
+
+
+def lateral_offsets(path: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """Signed offsets (m) of ``positions[n]`` from ``path[n]``, positive left of travel.
+
+    >>> lateral_offsets(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.]]), np.array([[0, 0], [1, 0.5], [2, -1]]))
+    array([ 0. ,  0.5, -1. ])
+    """
+    return np.einsum("ij,ij->i", positions - path[:, :2], path_normals(path))
+
+
+def total_variation(values: np.ndarray) -> float:
+    """Sum of absolute consecutive differences.
+
+    >>> total_variation(np.array([0.0, 1.0, -1.0, -1.0]))
+    3.0
+    """
+    return float(np.abs(np.diff(values)).sum()) if len(values) > 1 else 0.0
+
+
+def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backend: Backend, seed: int, *,
+            writer=None, run: int = 0, camera_every: int = 10) -> dict[str, Any]:
+    """Execute ``plan`` with controller ``spec`` on ``backend``; return the summary.
+
+    Every state is written to ``writer`` (a ``grc.logs.RunWriter``) as it happens. A
+    failure (backend error, non-finite measurement) ends the execution with status
+    ``aborted`` and its reason; it never raises for those.
+    """
+    wall0 = time.perf_counter()
+    timings = Timings()
+    path = control.unwrap_path(plan.states)
+    n_states = len(path) - 1
+    metric = spec.metric(3)
+    settings = scenario.perception
+    footprint = scenario.robot.footprint
+    samples = perception.footprint_samples(footprint, settings)
+    normals = path_normals(path)
+    steps = 0
+    cumulative = 0.0
+    peak = 0.0
+    laterals = [0.0]
+    status, reason = "complete", ""
+    try:
+        t = time.perf_counter()
+        frame = backend.reset(seed)
+        references = [frame] + [backend.capture() for _ in range(scenario.camera.noise_floor_frames - 1)]
+        t = timings.add("camera", t)
+        expected = perception.polygon_mask([b.polygon for b in scenario.model.deformable_blocks()], backend.calibration)
+        model = perception.calibrate(references, backend.calibration, settings, foam_region=expected)
+        undeformed = perception.signed_distance(model.reference.mask, backend.calibration)
+        t = timings.add("perception", t)
+        if writer is not None:
+            _log_start(writer, scenario, plan, frame, backend)
+            t = timings.add("logging", t)
+        state = control.initial_state(spec, 3)
+        current = np.asarray(frame.pose, dtype=float)
+        view = perception.observe(frame, model)
+        t = timings.add("perception", t)
+        for n in range(1, n_states + 1):
+            query = control.gradient_query(spec, path, n, current)
+            gradient = _gradients(view, samples, query, settings, metric)
+            t = timings.add("perception", t)
+            step, state = control.step(spec, path, n, gradient, query, state)
+            t = timings.add("control", t)
+            reached = np.asarray(backend.move_to(step.target), dtype=float)
+            t = timings.add("physics", t)
+            frame = backend.capture()
+            t = timings.add("camera", t)
+            view = perception.observe(frame, model)
+            cost = float(view.cost_mm2)
+            if not np.isfinite(cost) or not np.all(np.isfinite(reached)):
+                raise BackendError(f"non-finite measurement at state {n}: cost {cost}, pose {reached.tolist()}")
+            depth = _penetration(undeformed, footprint, reached)
+            t = timings.add("perception", t)
+            current = reached
+            steps = n
+            cumulative += cost
+            peak = max(peak, depth)
+            lateral = float((reached[:2] - path[n, :2]) @ normals[n])
+            laterals.append(lateral)
+            if writer is not None:
+                _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, depth,
+                          camera_every, footprint)
+                t = timings.add("logging", t)
+    except GrcError as e:
+        status, reason = "aborted", str(e)
+    except (ValueError, FloatingPointError, ArithmeticError) as e:
+        status, reason = "aborted", f"{type(e).__name__}: {e}"
+    summary = {
+        "status": status,
+        "reason": reason,
+        "total_cost": cumulative,
+        "steps": steps,
+        "planned_states": n_states,
+        "wall_s": time.perf_counter() - wall0,
+        "peak_penetration": peak,
+        "oscillation": total_variation(np.asarray(laterals)),
+        "timing": dict(timings.seconds),
+        "seed": seed,
+        "run": run,
+    }
+    if writer is not None:
+        writer.summary(summary)
+    return summary
+
+
+def _gradients(view, samples, query, settings, metric) -> np.ndarray:
+    """Gradient at one query pose ``(3,)``, or one per pose for a window ``(k, 3)``."""
+    q = np.asarray(query, dtype=float)
+    if q.ndim == 1:
+        return perception.config_gradient(view, samples, q, settings, metric).vector
+    return np.array([perception.config_gradient(view, samples, p, settings, metric).vector for p in q])
+
+
+def _penetration(undeformed, footprint: np.ndarray, pose: np.ndarray) -> float:
+    """Deepest footprint vertex or edge sample inside the undeformed foam, metres."""
+    edge = np.linspace(0.0, 1.0, 9)[:-1, None]
+    corners = transform_points(pose, footprint)
+    outline = (corners[:, None, :] + edge[None] * (np.roll(corners, -1, axis=0) - corners)[:, None, :]).reshape(-1, 2)
+    s, _, valid = undeformed.sample(outline)
+    return float(max(0.0, -s[valid].min())) if valid.any() else 0.0
+
+
+def _meta(scenario: Scenario, spec: control.ControllerSpec, backend_name: str, seed: int, run: int) -> dict[str, Any]:
+    return {
+        "scenario": scenario.resolved,
+        "scenario_sha256": scenario.sha256,
+        "scenario_name": scenario.name,
+        "controller": spec.to_meta(3),
+        "backend": backend_name,
+        "seed": seed,
+        "run": run,
+        "grc_version": __version__,
+        "units": {"length": "m", "angle": "rad", "cost": "mm^2"},
+    }
+
+
+def _log_start(writer, scenario: Scenario, plan: Plan, frame: Frame, backend: Backend) -> None:
+    writer.plan({"states": plan.states.tolist(), "planned_cost": plan.planned_cost.tolist(),
+                 "passages": plan.passages, "stats": plan.stats, "length": plan.length, "cost": plan.cost,
+                 "value": plan.value, "w": plan.w})
+    from grc.world import rasterize
+
+    grids = rasterize(scenario.model)
+    writer.grid({"foam": grids.foam, "sensitivity": grids.sensitivity}, scenario.model.cell, t=frame.t)
+    writer.scene(frame.t, foam={b.name: b.polygon for b in scenario.real.blocks},
+                 robot=transform_points(frame.pose, scenario.robot.footprint))
+    writer.image(frame.image, "jpeg", frame.t)
+
+
+def _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, depth, camera_every,
+              footprint) -> None:
+    if frame.truth:
+        writer.truth({"n": n, **frame.truth})
+    if camera_every and n % camera_every == 0:
+        writer.image(frame.image, "jpeg", frame.t)
+        writer.scene(frame.t, robot=transform_points(reached, footprint))
+    writer.poses(path[n], step.target, reached, frame.t)
+    planned_cost = float(plan.planned_cost[n]) if n < len(plan.planned_cost) else 0.0
+    writer.step({
+        "n": n,
+        "planned": path[n].tolist(),
+        "target": step.target.tolist(),
+        "reached": reached.tolist(),
+        "gradient": step.gradient.tolist(),
+        "gradient_at": step.gradient_at.tolist(),
+        "correction": float(step.correction),
+        "bounded": bool(step.bounded),
+        "back_projected": bool(step.back_projected),
+        "cost": cost,
+        "cumulative": cumulative,
+        "planned_cost": planned_cost,
+        "t": float(frame.t),
+        "lateral": lateral,
+        "penetration": depth,
+        "heading_error": float(wrap_angle(reached[2] - path[n, 2])),
+        "visible_area": float(view.area_mm2),
+        "raw_cost": float(view.raw_cost_mm2),
+        "gradient_valid": bool(step.gradient_valid),
+        "degenerate": bool(step.degenerate),
+    })
+
+
+def execute_logged(scenario: Scenario, plan: Plan, task, options) -> dict[str, Any]:
+    """Make the backend, run one execution into ``task.path`` and return its summary.
+
+    The log is written under a temporary name and renamed when complete; an execution
+    that fails inside the loop still gets a complete log with status ``aborted``.
+    """
+    from grc.backends import make_backend
+    from grc.logs import RunWriter
+
+    spec = task.controller
+    try:
+        backend = make_backend(options.backend, scenario, **options.backend_options)
+    except GrcError as e:
+        backend, error = None, e
+    with RunWriter(task.path) as writer:
+        writer.meta(_meta(scenario, spec, options.backend, task.seed, task.run))
+        if backend is None:
+            summary = {"status": "aborted", "reason": f"backend: {error}", "total_cost": 0.0, "steps": 0,
+                       "planned_states": len(plan.states) - 1, "wall_s": 0.0, "peak_penetration": 0.0,
+                       "oscillation": 0.0, "seed": task.seed, "run": task.run}
+            writer.summary(summary)
+            return summary
+        try:
+            return execute(scenario, plan, spec, backend, task.seed, writer=writer, run=task.run,
+                           camera_every=options.camera_every)
+        finally:
+            backend.close()
+
