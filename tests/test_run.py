@@ -1,0 +1,210 @@
+"""End to end: `grc run` on the quick scenario, read back through the MCAP logs."""
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from cli.main import main
+from grc import experiment, logs, scenario
+from grc.channels import GRC_TOPICS
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK = str(ROOT / "scenarios" / "quick.yaml")
+CONTROLLERS = ["open-loop", "grc-one-step"]
+
+
+def run_cli(*args):
+    return CliRunner().invoke(main, ["run", QUICK, *args], catch_exceptions=False)
+
+
+def digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def quick_logs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("logs")
+    r = run_cli("--out", str(out), "--runs", "2", "--workers", "1", "--camera-every", "5",
+                *sum((["--controller", c] for c in CONTROLLERS), []))
+    assert r.exit_code in (0, 1), r.output
+    return out, r
+
+
+def test_run_writes_one_complete_log_per_execution(quick_logs):
+    out, r = quick_logs
+    files = sorted((out / "quick").glob("*/run-*.mcap"))
+    assert [f.relative_to(out).as_posix() for f in files] == [
+        f"quick/{c}/run-{i:03d}.mcap" for c in sorted(CONTROLLERS) for i in range(2)]
+    assert not list(out.rglob("*.part"))
+    for name in ("scenario.yaml", "plan.json", "provenance.json"):
+        assert (out / "quick" / name).exists()
+    assert "vs open loop" in r.output
+
+
+def test_logs_hold_the_contract(quick_logs):
+    out, _ = quick_logs
+    path = out / "quick" / "grc-one-step" / "run-000.mcap"
+    run = logs.read_run(path)
+    assert run.meta["controller"]["name"] == "grc-one-step"
+    assert run.meta["controller"]["lookahead"] == 1 and run.meta["controller"]["metric"][2] > 0
+    assert run.meta["scenario_sha256"] == scenario.load(QUICK).sha256
+    n_states = len(run.plan["states"]) - 1
+    assert run.summary["status"] in ("complete", "aborted")
+    assert [s["n"] for s in run.steps] == list(range(1, run.summary["steps"] + 1))
+    if run.summary["status"] == "complete":
+        assert run.summary["steps"] == n_states
+    last = run.steps[-1]
+    assert last["cumulative"] == pytest.approx(sum(s["cost"] for s in run.steps))
+    assert run.summary["total_cost"] == pytest.approx(last["cumulative"])
+    assert run.counts[GRC_TOPICS[0]] == 1
+    assert any(k.startswith("penetration") for k in run.truth[0]) or run.truth[0]
+
+
+def test_dataframe_reader_and_plain_mcap_reader(quick_logs):
+    out, _ = quick_logs
+    df = logs.read(out / "quick")
+    assert set(df["controller"]) == set(CONTROLLERS)
+    assert set(df["run"]) == {0, 1}
+    assert df.groupby(["controller", "run"])["n"].min().eq(1).all()
+    from mcap.reader import make_reader
+
+    with open(out / "quick" / "open-loop" / "run-000.mcap", "rb") as f:
+        topics = {c.topic for _, c, _ in make_reader(f).iter_messages()}
+    assert set(GRC_TOPICS) - {"/grc/truth"} <= topics
+
+
+def test_open_loop_follows_the_plan_and_grc_corrects(quick_logs):
+    out, _ = quick_logs
+    df = logs.read(out / "quick")
+    ol = df[df.controller == "open-loop"]
+    assert np.allclose(ol[["target_x", "target_y"]].to_numpy(), ol[["planned_x", "planned_y"]].to_numpy())
+    grc = df[df.controller == "grc-one-step"]
+    assert (grc["correction"] > 0).any()
+
+
+def test_rerun_resumes_without_touching_complete_logs(quick_logs, tmp_path):
+    out, _ = quick_logs
+    files = sorted((out / "quick").glob("*/run-*.mcap"))
+    before = {f: (digest(f), f.stat().st_mtime_ns) for f in files}
+    victim = files[0]
+    victim_steps = logs.read_run(victim).steps
+    victim.unlink()
+    r = run_cli("--out", str(out), "--runs", "2", "--workers", "1", "--camera-every", "5",
+                *sum((["--controller", c] for c in CONTROLLERS), []))
+    assert r.exit_code in (0, 1), r.output
+    assert "3 already complete" in r.output
+    for f, (d, m) in before.items():
+        if f != victim:
+            assert (digest(f), f.stat().st_mtime_ns) == (d, m)
+    assert victim.exists()
+    # Same seed, same numbers: the re-made log equals the deleted one in every step.
+    remade = logs.read_run(victim).steps
+    assert remade == victim_steps
+
+
+def test_same_command_gives_the_same_numbers(tmp_path, quick_logs):
+    out, _ = quick_logs
+    r = run_cli("--out", str(tmp_path), "--runs", "1", "--workers", "1", "--controller", "grc-one-step",
+                "--camera-every", "0")
+    assert r.exit_code in (0, 1), r.output
+    a = logs.read_run(out / "quick" / "grc-one-step" / "run-000.mcap")
+    b = logs.read_run(tmp_path / "quick" / "grc-one-step" / "run-000.mcap")
+    assert a.steps == b.steps
+
+
+def test_workers_do_not_change_results(tmp_path, quick_logs):
+    out, _ = quick_logs
+    r = run_cli("--out", str(tmp_path), "--runs", "2", "--workers", "2", "--controller", "open-loop",
+                "--camera-every", "0")
+    assert r.exit_code in (0, 1), r.output
+    for i in range(2):
+        a = logs.read_run(out / "quick" / "open-loop" / f"run-{i:03d}.mcap")
+        b = logs.read_run(tmp_path / "quick" / "open-loop" / f"run-{i:03d}.mcap")
+        assert [s["cost"] for s in a.steps] == [s["cost"] for s in b.steps]
+        assert [s["reached"] for s in a.steps] == [s["reached"] for s in b.steps]
+
+
+def test_other_seed_into_same_folder_is_refused(quick_logs):
+    out, _ = quick_logs
+    r = CliRunner().invoke(main, ["run", QUICK, "--out", str(out), "--seed", "999", "--runs", "1"])
+    assert r.exit_code == 2 and "base seed" in r.output
+
+
+def test_unknown_controller_is_usage_error(tmp_path):
+    r = CliRunner().invoke(main, ["run", QUICK, "--out", str(tmp_path), "--controller", "pid"])
+    assert r.exit_code == 2 and "pid" in r.output
+    assert not any(tmp_path.iterdir())
+
+
+class Exploding:
+    """A backend that fails on its third move."""
+
+    name = "exploding"
+
+    def __init__(self, scenario, **options):
+        from grc.backends.sim import SimBackend
+
+        self.inner = SimBackend(scenario)
+        self.calibration = self.inner.calibration
+        self.moves = 0
+
+    def reset(self, seed):
+        return self.inner.reset(seed)
+
+    def capture(self):
+        return self.inner.capture()
+
+    def move_to(self, pose):
+        from grc.errors import BackendError
+
+        self.moves += 1
+        if self.moves == 3:
+            raise BackendError("actuator fault (test)")
+        return self.inner.move_to(pose)
+
+    def close(self):
+        self.inner.close()
+
+
+def test_failing_execution_is_logged_aborted_and_others_go_on(tmp_path, monkeypatch):
+    from grc import backends
+
+    monkeypatch.setitem(backends.REGISTRY, "exploding", f"{__name__}:Exploding")
+    s = scenario.load(QUICK)
+    exp_dir, tasks = experiment.prepare(s, tmp_path, s.controllers[:2], 1, None)
+    outcome = experiment.run_experiment(s, exp_dir, tasks, experiment.Options(backend="exploding", camera_every=0),
+                                        base_seed=s.seed)
+    assert outcome.aborted == 2 and outcome.completed == 0
+    summary = logs.read_summary(tasks[0].path)
+    assert summary["status"] == "aborted" and "actuator fault" in summary["reason"] and summary["steps"] == 2
+
+
+def test_sigkill_leaves_complete_logs_readable_and_resume_finishes(tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "cli.main", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1",
+           "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(out.glob("quick/*/run-*.mcap"))) < 2:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    done = sorted(out.glob("quick/*/run-*.mcap"))
+    assert len(done) >= 2
+    kept = {f: digest(f) for f in done}
+    for f in done:
+        assert logs.read_summary(f) is not None
+    r = CliRunner().invoke(main, ["run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1", "--resume",
+                                  "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"])
+    assert r.exit_code in (0, 1), r.output
+    assert len(list(out.glob("quick/*/run-*.mcap"))) == 6 and not list(out.rglob("*.part"))
+    for f, d in kept.items():
+        assert digest(f) == d
