@@ -208,3 +208,22 @@ def test_sigkill_leaves_complete_logs_readable_and_resume_finishes(tmp_path):
     assert len(list(out.glob("quick/*/run-*.mcap"))) == 6 and not list(out.rglob("*.part"))
     for f, d in kept.items():
         assert digest(f) == d
+
+
+def test_dask_executor_gives_identical_runs(tmp_path, quick_logs):
+    pytest.importorskip("distributed")
+    out, _ = quick_logs
+    s = scenario.load(QUICK)
+    open_loop = tuple(c for c in s.controllers if c.name == "open-loop")
+    exp_dir, tasks = experiment.prepare(s, tmp_path, open_loop, 2, None)
+    pool = experiment.make_executor("dask", 2)
+    try:
+        outcome = experiment.run_experiment(s, exp_dir, tasks, experiment.Options(camera_every=5), base_seed=s.seed,
+                                            executor=pool)
+    finally:
+        pool.shutdown()
+    assert outcome.completed + outcome.aborted == 2
+    for i in range(2):
+        a = logs.read_run(out / "quick" / "open-loop" / f"run-{i:03d}.mcap")
+        b = logs.read_run(tmp_path / "quick" / "open-loop" / f"run-{i:03d}.mcap")
+        assert a.steps == b.steps and a.summary["total_cost"] == b.summary["total_cost"]
