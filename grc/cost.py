@@ -85,25 +85,36 @@ def cost_volume(world: World, footprint: np.ndarray, headings: int, grids: Mater
     ny, nx = world.shape
     r = kernels.radius
     cell_mm2 = (world.cell * 1e3) ** 2
-    # Pad by the kernel radius, outside the map counting as an obstacle. With the anchor at
-    # the kernel centre, output pixel (iy + r, ix + r) sums kernel[r + a, r + b] times
-    # padded cell (iy + r + a, ix + r + b), i.e. grid cell (ix + b, iy + a): the state's
-    # footprint. Vertex states run to ny and nx inclusive, hence one more padded row/column.
-    blocked = np.ones((ny + 2 * r + 1, nx + 2 * r + 1), dtype=np.uint8)
-    blocked[r : r + ny, r : r + nx] = grids.rigid
-    sens = np.zeros(blocked.shape)
+    # Zero-pad by the kernel radius. With the anchor at the kernel centre, output pixel
+    # (iy + r, ix + r) sums kernel[r + a, r + b] times padded cell (iy + r + a, ix + r + b),
+    # i.e. grid cell (ix + b, iy + a): the state's footprint. Vertex states run to ny and
+    # nx inclusive, hence one more padded row and column.
+    sens = np.zeros((ny + 2 * r + 1, nx + 2 * r + 1))
     sens[r : r + ny, r : r + nx] = grids.sensitivity
-    out = np.empty((headings, ny + 1, nx + 1))
     crop = (slice(r, r + ny + 1), slice(r, r + nx + 1))
+    rigid = None
+    if grids.rigid.any():
+        rigid = np.zeros(sens.shape, dtype=np.uint8)
+        rigid[r : r + ny, r : r + nx] = grids.rigid
+    iy, ix = np.arange(ny + 1)[:, None], np.arange(nx + 1)[None, :]
+    out = np.empty((headings, ny + 1, nx + 1))
     for k in range(headings):
         kernel = kernels.kernels[k]
         overlap = _correlate(sens, kernel)[crop]
-        # Touching an obstacle is a binary dilation by the footprint's support.
-        touches = cv2.dilate(blocked, (kernel > 0).astype(np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0)[crop] > 0
         # The DFT leaves up to ~1e-7 cells of round-off in free space, which would break
         # exact cost ties in the planner; free space must cost exactly 0.
         overlap[overlap < 1e-6] = 0.0
-        out[k] = np.where(touches, np.inf, overlap * cell_mm2)
+        # Leaving the map: the footprint's support reaches a cell outside the grid.
+        rows, cols = np.nonzero(kernel > 0)
+        invalid = ((iy + rows.min() - r < 0) | (iy + rows.max() - r >= ny)
+                   | (ix + cols.min() - r < 0) | (ix + cols.max() - r >= nx))
+        if rigid is not None:
+            # Touching a rigid cell is a binary dilation by the footprint's support.
+            support = (kernel > 0).astype(np.uint8)
+            invalid = invalid | (cv2.dilate(rigid, support, borderType=cv2.BORDER_CONSTANT, borderValue=0)[crop] > 0)
+        overlap *= cell_mm2
+        overlap[invalid] = np.inf
+        out[k] = overlap
     return CostVolume(out, world.cell, headings)
 
 

@@ -123,7 +123,15 @@ def coverage(polygon, shape: tuple[int, int], cell: float, origin=(0.0, 0.0), sa
     """
     ny, nx = shape
     poly = (np.asarray(polygon, dtype=float) - np.asarray(origin, dtype=float)) / cell
-    ys = (np.arange(ny * samples) + 0.5) / samples
+    out = np.zeros(shape)
+    # Work only on the cells under the polygon's bounding box: blocks and footprints are
+    # small next to the map.
+    (cx0, cy0), (cx1, cy1) = np.floor(poly.min(axis=0)), np.ceil(poly.max(axis=0))
+    ix0, iy0 = int(max(cx0, 0)), int(max(cy0, 0))
+    ix1, iy1 = int(min(cx1, nx)), int(min(cy1, ny))
+    if ix1 <= ix0 or iy1 <= iy0:
+        return out
+    ys = iy0 + (np.arange((iy1 - iy0) * samples) + 0.5) / samples
     x0, y0 = poly[:, 0], poly[:, 1]
     x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
     straddles = (y0 <= ys[:, None]) != (y1 <= ys[:, None])
@@ -132,15 +140,16 @@ def coverage(polygon, shape: tuple[int, int], cell: float, origin=(0.0, 0.0), sa
     crossings.sort(axis=1)
     pairs = int(straddles.sum(axis=1).max()) // 2
     if pairs == 0:
-        return np.zeros(shape)
+        return out
     starts = crossings[:, 0 : 2 * pairs : 2, None]
     ends = crossings[:, 1 : 2 * pairs : 2, None]
-    lo = np.arange(nx, dtype=float)
+    lo = np.arange(ix0, ix1, dtype=float)
     with np.errstate(invalid="ignore"):
         # Unused pairs are (inf, inf): min(inf, hi) - max(inf, lo) = -inf, clipped to 0.
         covered = np.clip(np.minimum(ends, lo + 1) - np.maximum(starts, lo), 0.0, None)
     covered = np.nan_to_num(covered, nan=0.0).sum(axis=1)
-    return covered.reshape(ny, samples, nx).mean(axis=1)
+    out[iy0:iy1, ix0:ix1] = covered.reshape(iy1 - iy0, samples, ix1 - ix0).mean(axis=1)
+    return out
 
 
 def sample_polygon(polygon, spacing: float) -> np.ndarray:
