@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from grc.calibration import Calibration
+from grc.control import ControllerSpec, initial_state, step
 from grc.geometry import points_in_polygon, transform_points
 from grc.perception import (
     PerceptionSettings,
@@ -87,15 +88,21 @@ def cycle_bench(px_per_mm: float, reps: int) -> None:
     view = observe(frame, model)
     g = config_gradient(view, points, AHEAD, settings, METRIC)
 
+    spec = ControllerSpec(name="grc-one-step", kind="grc", lookahead=1)
+    path = np.array([PRESSED - [0.0, 0.005, 0.0], PRESSED, AHEAD, AHEAD + [0.0, 0.005, 0.0]])
+    state = initial_state(spec, 3)
+
     def cycle():
         v = observe(frame, model)
-        return config_gradient(v, points, AHEAD, settings, METRIC)
+        grad = config_gradient(v, points, AHEAD, settings, METRIC)
+        return step(spec, path, 2, grad.vector, AHEAD, state)
 
     stages = {
         "segment": timed(lambda: segment(frame, model.segmentation), reps),
         "observe (segment + area)": timed(lambda: observe(frame, model), reps),
         "gradient (window SDF + push)": timed(lambda: config_gradient(view, points, AHEAD, settings, METRIC), reps),
-        "cycle": timed(cycle, reps),
+        "controller step": timed(lambda: step(spec, path, 2, g.vector, AHEAD, state), reps),
+        "cycle (all of the above)": timed(cycle, reps),
         "full-frame SDF, for scale": timed(lambda: signed_distance(view.mask, cal), max(10, reps // 5)),
     }
     w, h = cal.image_size
