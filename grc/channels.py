@@ -577,7 +577,7 @@ SUMMARY_SCHEMA = _grc(
         "total_cost": _num("Sum of incremental costs, mm^2"),
         "steps": {"type": "integer", "minimum": 0, "description": "States executed"},
         "wall_s": _num("Wall-clock duration, seconds"),
-        "peak_penetration": _nullable_num("Largest truth penetration, mm^2 (null without truth)"),
+        "peak_penetration": _nullable_num("Deepest point of the footprint inside the undeformed foam (reference frame), m"),
         "oscillation": _nullable_num("Oscillation measure of the corrections"),
     },
 )

@@ -64,6 +64,10 @@ class ControllerSpec:
         (no gradient is used) and for ``grc_window`` (``window`` says how far it looks).
     alpha : float
         Bound 1, dimensionless: ``|Q*_n - Q_n| <= alpha |Q_n - Q_{n-1}|`` in the metric.
+        Corrections do not accumulate (each corrects the planned ``Q_n``), so alpha
+        times the step length is the largest offset from the plan GRC can reach: with
+        5 mm lattice steps, 2 allows 10 mm, the size of the paper scenario's offsets
+        (alpha 0.5 cut the quick scenario's cost by 15 %, alpha 2 by 34-52 %).
     gain : float
         Scale from gradient to correction (dimensionless when the gradient is a push
         in the path's units): ``Q*_n = Q_n + gain * rejection``.
@@ -88,7 +92,7 @@ class ControllerSpec:
     name: str
     kind: str = "grc"
     lookahead: int | None = None
-    alpha: float = 0.5
+    alpha: float = 2.0
     gain: float = 1.0
     theta_scale: float = 0.05
     damping: float = 0.5

@@ -60,6 +60,6 @@ experiment:
   seed: 2016
   controllers:
     - {name: open-loop, kind: open_loop}
-    - {name: grc-zero-step, kind: grc, lookahead: 0, alpha: 0.5}
-    - {name: grc-one-step, kind: grc, lookahead: 1, alpha: 0.5}
-    - {name: grc-zero-step-damped, kind: grc_damped, lookahead: 0, alpha: 0.5}
+    - {name: grc-zero-step, kind: grc, lookahead: 0}
+    - {name: grc-one-step, kind: grc, lookahead: 1}
+    - {name: grc-zero-step-damped, kind: grc_damped, lookahead: 0}

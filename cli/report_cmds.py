@@ -1,0 +1,83 @@
+"""``grc report`` and ``grc check``: parse, call grc.report / grc.check, print.
+
+Registered on the ``grc`` group with ``main.add_command(report)`` and
+``main.add_command(check)``; grc's errors (``GrcError``) are mapped to their exit
+status by the group. Heavy imports (pandas, matplotlib) happen inside the commands.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+
+def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[str, ...]:
+    from grc.report import parse_formats
+
+    try:
+        return parse_formats(value)
+    except ValueError as err:
+        raise click.BadParameter(str(err)) from None
+
+
+@click.command()
+@click.argument("logdir", required=False, type=click.Path(path_type=Path))
+@click.option("--out", type=click.Path(file_okay=False, path_type=Path),
+              help="Output folder (default: LOGDIR/report).")
+@click.option("--format", "formats", default="png", show_default=True, callback=_formats, metavar="FMT[,FMT]",
+              help="Figure formats: a comma list of png, svg, pdf.")
+def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> None:
+    """Write the paper's figures and a summary table for the logs in LOGDIR.
+
+    LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper);
+    without it, the newest one under logs/. Writes fig3a/fig3b (incremental and
+    cumulative cost), fig2 (executed footprints per passage), the corrections figure,
+    summary.csv, summary.md and index.html.
+    """
+    from grc import report as grc_report
+
+    exp = grc_report.load(logdir)
+    result = grc_report.write_report(exp, out, formats)
+    for note in result.notes:
+        click.echo(f"note: {note}", err=True)
+    click.echo(grc_report.markdown_table(grc_report.display_table(result.table)))
+    click.echo(f"report: {len(result.files)} files -> {result.index}", err=True)
+
+
+@click.command()
+@click.argument("logdir", type=click.Path(path_type=Path))
+@click.option("--baseline", "baseline_file", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Baseline JSON file (written by --update).")
+@click.option("--rtol", type=click.FloatRange(min=0), default=None,
+              help="Relative tolerance on costs [default: 0.05].")
+@click.option("--atol", type=click.FloatRange(min=0), default=None,
+              help="Absolute tolerance on costs, mm^2 [default: 5].")
+@click.option("--update", is_flag=True, help="Write the baseline from LOGDIR instead of checking.")
+def check(logdir: Path, baseline_file: Path, rtol: float | None, atol: float | None, update: bool) -> None:
+    """Compare the logged costs in LOGDIR with a baseline; exit 1 if anything moved.
+
+    Per controller: executions and completions (exactly), mean and max total cost and
+    each passage's mean cost (within ATOL + RTOL x |baseline|). Up is a regression, down
+    an improvement; both fail, so an improvement is recorded on purpose with --update.
+    """
+    from grc import check as grc_check
+
+    rtol = grc_check.DEFAULT_RTOL if rtol is None else rtol
+    atol = grc_check.DEFAULT_ATOL_MM2 if atol is None else atol
+    if not update:
+        baseline = grc_check.read_baseline(baseline_file)  # before reading logs: a missing file is quick to say
+    current = grc_check.statistics(logdir)
+    if update:
+        grc_check.write_baseline(baseline_file, current)
+        click.echo(f"baseline written: {baseline_file} ({len(current['controllers'])} controllers)")
+        return
+    comparison = grc_check.compare(current, baseline, rtol, atol)
+    tolerance = f"rtol {rtol:g}, atol {atol:g} mm^2"
+    if comparison.ok:
+        click.echo(f"check: ok, {comparison.checked} statistics within tolerance ({tolerance}) of {baseline_file}")
+        return
+    click.echo(grc_check.format_changes(comparison))
+    click.echo(f"check: {len(comparison.changes)} of {comparison.checked} statistics moved beyond tolerance "
+               f"({tolerance}) from {baseline_file}; if intended, rerun with --update")
+    click.get_current_context().exit(1)

@@ -1,0 +1,390 @@
+"""grc report: statistics on known numbers, figures and files end to end on synthetic logs."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from grc import logs, report
+from grc import scenario as grc_scenario
+
+#: A small scenario of our own (not scenarios/quick.yaml, which may change under us).
+SCENARIO = {
+    "name": "quick",
+    "map": {"width": 0.24, "height": 0.26, "cell": 0.005},
+    "blocks": [{"name": "L", "rect": [0.000, 0.090, 0.080, 0.060]},
+               {"name": "R", "rect": [0.160, 0.090, 0.080, 0.060]}],
+    "start": [0.120, 0.025, 0.0],
+    "goal": [0.120, 0.200, 0.0],
+    "perturbations": [{"op": "narrow", "between": ["L", "R"], "by": 0.006, "shift": 0.010}],
+    "passages": [{"name": "passage 1", "region": [0.0, 0.030, 0.24, 0.170]}],
+    "experiment": {"runs": 2, "seed": 7, "controllers": [
+        {"name": "open-loop", "kind": "open_loop"}, {"name": "grc-zero-step", "kind": "grc", "lookahead": 0},
+        {"name": "grc-one-step", "kind": "grc", "lookahead": 1}]},
+}
+START_NS = 1_700_000_000_000_000_000
+N_STEPS = 30
+PASSAGE = (10, 20)  # states of "passage 1", inclusive
+#: name -> (kind, lookahead, cost scale, lateral pattern)
+CONTROLLERS = {
+    "open-loop": ("open_loop", None, 3.0, "steady"),
+    "grc-zero-step": ("grc", 0, 1.5, "zigzag"),
+    "grc-one-step": ("grc", 1, 1.0, "steady"),
+}
+
+
+# ---------------------------------------------------------------- synthetic logs
+def synthetic_cost(scale: float, n: int, run: int) -> float:
+    """Incremental cost: 10x inside the passage, +0.1 per run index."""
+    return scale * (10.0 if PASSAGE[0] <= n <= PASSAGE[1] else 1.0) + 0.1 * run
+
+
+def synthetic_lateral(pattern: str, n: int) -> float:
+    """Metres: zigzag +-2 mm in the passage (0 outside), steady +1 mm everywhere."""
+    if pattern == "zigzag":
+        return 0.002 * (-1) ** n if PASSAGE[0] <= n <= PASSAGE[1] else 0.0
+    return 0.001
+
+
+def _frame_image(s, n: int) -> np.ndarray:
+    """A camera frame like the sim's (1 px/mm, row 0 at y = 0): the real blocks, squeezed by n % 3 px."""
+    import cv2
+
+    img = np.full((round(s.real.height * 1e3), round(s.real.width * 1e3), 3), 225, np.uint8)
+    for b in s.real.blocks:
+        poly = b.polygon * 1e3
+        poly[:, 0] += np.sign(poly[:, 0] - s.real.width * 500) * (n % 3)
+        cv2.fillPoly(img, [np.rint(poly).astype(np.int32)], (60, 150, 235))
+    return img
+
+
+def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: bool = True, lateral: bool = True,
+                     abort: dict | None = None, scale: dict | None = None, name: str = "quick") -> Path:
+    """Write ``root/<name>/<controller>/run-NNN.mcap`` the way the executor does.
+
+    ``abort``: {controller: (run, last_state)} runs that stop early (status aborted).
+    ``scale``: {controller: factor} multiplies that controller's costs.
+    """
+    s = grc_scenario.from_data(SCENARIO)
+    resolved = dict(s.resolved, name=name)
+    controllers = controllers or list(CONTROLLERS)
+    start, goal = s.start, s.goal
+    states = [[start[0], start[1] + (goal[1] - start[1]) * i / N_STEPS, 0.0] for i in range(N_STEPS + 1)]
+    plan = {"states": states,
+            "planned_cost": [0.0 if i == 0 else (8.0 if PASSAGE[0] <= i <= PASSAGE[1] else 0.5)
+                             for i in range(N_STEPS + 1)],
+            "passages": [{"name": "passage 1", "first": PASSAGE[0], "last": PASSAGE[1]}],
+            "stats": {"length": 0.165}}
+    for c in controllers:
+        kind, lookahead, k, pattern = CONTROLLERS[c]
+        k *= (scale or {}).get(c, 1.0)
+        for r in range(runs):
+            stop = (abort or {}).get(c)
+            last = stop[1] if stop and stop[0] == r else N_STEPS
+            path = logs.run_path(root, name, c, r)
+            with logs.RunWriter(path, start_ns=START_NS + r) as w:
+                w.meta({"scenario": resolved, "scenario_sha256": s.sha256, "backend": "sim", "seed": r, "run": r,
+                        "controller": {"name": c, "kind": kind, "lookahead": lookahead, "alpha": 0.5,
+                                       "metric": [1.0, 1.0, 0.05]}})
+                w.plan(plan)
+                total = 0.0
+                for n in range(1, last + 1):
+                    q = states[n]
+                    lat = synthetic_lateral(pattern, n)
+                    reached = [q[0] - lat, q[1], 0.0]  # travel is +y, so left is -x
+                    cost = synthetic_cost(k, n, r)
+                    total += cost
+                    t = 0.1 * n
+                    if frames and r == 0 and n % 10 == 5:
+                        w.image(logs.encode_image(_frame_image(s, n), "png"), "png", t=t)
+                    w.truth({"n": n, "penetration_mm2": cost / 2, "t": t})
+                    step = {"n": n, "planned": q, "target": [q[0] - 1.5 * lat, q[1], 0.0], "reached": reached,
+                            "gradient": None, "gradient_at": None, "correction": abs(lat), "bounded": False,
+                            "back_projected": False, "cost": cost, "cumulative": total,
+                            "planned_cost": plan["planned_cost"][n], "t": t}
+                    if lateral:
+                        step["lateral"] = lat
+                    w.step(step)
+                w.summary({"status": "complete" if last == N_STEPS else "aborted",
+                           "reason": None if last == N_STEPS else "sim exploded", "total_cost": total,
+                           "steps": last, "wall_s": 1.0, "peak_penetration": (10.0 * k + r) / 1e3, "oscillation": None})
+    return root / name
+
+
+@pytest.fixture(scope="module")
+def experiment(tmp_path_factory) -> Path:
+    return write_experiment(tmp_path_factory.mktemp("logs"), abort={"grc-one-step": (2, 15)})
+
+
+def cli():
+    """The report/check commands on a group that maps GrcError to exit codes like ``grc``."""
+    from cli.main import GrcGroup
+    from cli.report_cmds import check, report as report_cmd
+
+    return GrcGroup(commands={"report": report_cmd, "check": check})
+
+
+# ---------------------------------------------------------------- statistics on hand-made frames
+def frames_for(costs: dict, lateral_mm: dict | None = None, status: dict | None = None, peaks: dict | None = None,
+               kinds: dict | None = None):
+    """Steps/runs DataFrames from {(controller, run): [cost at n=1..]}; straight path along +x."""
+    steps, runs = [], []
+    for (c, r), values in costs.items():
+        f = f"{c}/run-{r:03d}.mcap"
+        lat = (lateral_mm or {}).get((c, r), [0.0] * len(values))
+        for i, v in enumerate(values):
+            n = i + 1
+            steps.append({"controller": c, "file": f, "n": n, "cost": v, "planned_x": 0.01 * n, "planned_y": 0.0,
+                          "reached_x": 0.01 * n, "reached_y": lat[i] / 1e3, "run": r})
+        st = (status or {}).get((c, r), "complete")
+        runs.append({"controller": c, "kind": (kinds or {}).get(c, "grc"), "lookahead": None, "run": r, "status": st,
+                     "total_cost": float(sum(values)), "peak_penetration": (peaks or {}).get((c, r)), "file": f})
+    return pd.DataFrame(steps), pd.DataFrame(runs)
+
+
+PLANS = {None: {"states": [[0.01 * n, 0.0, 0.0] for n in range(7)],
+                "passages": [{"name": "p1", "first": 2, "last": 3}, {"name": "p2", "first": 5, "last": 6}]}}
+
+
+def plans_for(*controllers):
+    return {c: PLANS[None] for c in controllers}
+
+
+def test_summary_table_known_numbers():
+    costs = {("ol", 0): [1, 2, 3, 4, 5, 6], ("ol", 1): [3, 4, 5, 6, 7, 8],
+             ("g", 0): [1, 1, 1, 1, 1, 1], ("g", 1): [2, 2, 2, 2, 2, 2]}
+    peaks = {("ol", 0): 0.004, ("ol", 1): 0.008, ("g", 0): 0.001, ("g", 1): None}  # metres
+    steps, runs = frames_for(costs, peaks=peaks, kinds={"ol": "open_loop"})
+    steps["truth_peak_penetration_m"] = steps["cost"] / 2e3  # the fallback for g run 1: 2 / 2 = 1 mm
+    table = report.summary_table(steps, runs, plans_for("ol", "g"), order=["ol", "g"])
+    ol, g = (table.set_index("controller").loc[c] for c in ("ol", "g"))
+    assert list(table["controller"]) == ["ol", "g"]
+    assert ol["runs"] == 2 and ol["complete"] == 2 and ol["aborted"] == 0
+    assert ol["mean_cost_mm2"] == pytest.approx((21 + 33) / 2)
+    assert ol["min_cost_mm2"] == 21 and ol["max_cost_mm2"] == 33
+    assert g["mean_cost_mm2"] == pytest.approx(9.0)
+    assert ol["ratio_open_loop"] == pytest.approx(1.0)
+    assert g["ratio_open_loop"] == pytest.approx(9.0 / 27.0)
+    # p1 = states 2..3: ol runs 2+3=5 and 4+5=9 -> 7; p2 = states 5..6: 5+6=11, 7+8=15 -> 13
+    assert ol["cost_mm2[p1]"] == pytest.approx(7.0) and ol["cost_mm2[p2]"] == pytest.approx(13.0)
+    assert g["cost_mm2[p1]"] == pytest.approx(3.0) and g["cost_mm2[p2]"] == pytest.approx(3.0)
+    assert ol["peak_penetration_mean_mm"] == pytest.approx(6.0) and ol["peak_penetration_max_mm"] == 8.0
+    assert g["peak_penetration_mean_mm"] == pytest.approx(1.0) and g["peak_penetration_max_mm"] == 1.0
+    assert ol["oscillation_mm[p1]"] == 0.0 and ol["oscillation_mm[path]"] == 0.0
+
+
+def test_oscillation_is_total_variation_within_each_passage():
+    # offsets (mm) at n = 1..6; p1 = {2, 3}, p2 = {5, 6}
+    lat = {("z", 0): [0, 2, -2, 2, -2, 2], ("z", 1): [0, 1, -1, 1, -1, 1], ("s", 0): [3, 3, 3, 3, 3, 3]}
+    steps, runs = frames_for({k: [1.0] * 6 for k in lat}, lateral_mm=lat)
+    table = report.summary_table(steps, runs, plans_for("z", "s")).set_index("controller")
+    # run 0: |-2 - 2| = 4 in each passage; run 1: 2 -> mean 3. The jumps at n=3->4 and 1->2 are outside.
+    assert table.at["z", "oscillation_mm[p1]"] == pytest.approx(3.0)
+    assert table.at["z", "oscillation_mm[p2]"] == pytest.approx(3.0)
+    # the whole path: run 0 sums 2+4+4+4+4 = 18, run 1: 1+2+2+2+2 = 9
+    assert table.at["z", "oscillation_mm[path]"] == pytest.approx(13.5)
+    assert table.at["s", "oscillation_mm[p1]"] == 0.0  # a steady offset does not oscillate
+
+
+def test_lateral_sign_and_logged_column_wins():
+    steps, _ = frames_for({("c", 0): [1.0] * 4}, lateral_mm={("c", 0): [1.0, -2.0, 0.5, 0.0]})
+    lat = report.lateral_offset(steps, "reached", plans_for("c"))  # travel +x: left is +y
+    np.testing.assert_allclose(lat.to_numpy() * 1e3, [1.0, -2.0, 0.5, 0.0], atol=1e-12)
+    steps["lateral"] = [0.1, np.nan, 0.3, 0.4]
+    np.testing.assert_allclose(report.lateral_offset(steps, "reached").to_numpy(), [0.1, -0.002, 0.3, 0.4])
+    # shuffled rows keep their own values; without a plan the first step takes the next direction
+    shuffled = steps.drop(columns="lateral").sample(frac=1.0, random_state=1)
+    np.testing.assert_allclose(report.lateral_offset(shuffled, "reached").to_numpy() * 1e3,
+                               shuffled["reached_y"].to_numpy() * 1e3, atol=1e-12)
+
+
+def test_aborted_runs_counted_not_averaged_and_incomplete_passages_excluded():
+    costs = {("c", 0): [1, 1, 1, 1, 1, 1], ("c", 1): [5, 5, 5, 5], ("c", 2): [2, 2, 2, 2, 2, 2]}
+    steps, runs = frames_for(costs, status={("c", 1): "aborted"})
+    row = report.summary_table(steps, runs, plans_for("c")).iloc[0]
+    assert (row["runs"], row["complete"], row["aborted"]) == (3, 2, 1)
+    assert row["mean_cost_mm2"] == pytest.approx(9.0)  # (6 + 12) / 2: the aborted 20 is left out
+    assert row["cost_mm2[p1]"] == pytest.approx((2 + 10 + 4) / 3)  # run 1 completed p1 (states 2, 3)
+    assert row["cost_mm2[p2]"] == pytest.approx((2 + 4) / 2)  # but stopped at state 4, before p2
+    assert np.isnan(row["ratio_open_loop"])  # no open loop
+
+
+def test_state_stats_mean_min_max():
+    steps, _ = frames_for({("c", 0): [1, 2, 3], ("c", 1): [3, 6], ("d", 0): [7, 7, 7]})
+    s = report.state_stats(steps, "cost")
+    assert s.loc[("c", 1)].tolist() == [2.0, 1.0, 3.0, 2]
+    assert s.loc[("c", 3)].tolist() == [3.0, 3.0, 3.0, 1]  # only the runs that reached n = 3
+    assert s.loc[("d", 2), "mean"] == 7.0
+
+
+def test_display_and_markdown_tables():
+    steps, runs = frames_for({("ol", 0): [1, 2, 3, 4, 5, 6]}, kinds={"ol": "open_loop"})
+    shown = report.display_table(report.summary_table(steps, runs, plans_for("ol")))
+    assert shown.at[0, "mean cost (mm²)"] == "21.0" and shown.at[0, "ratio to open loop"] == "1.000"
+    assert shown.at[0, "peak penetration mean (mm)"] == ""  # NaN is blank
+    md = report.markdown_table(shown).splitlines()
+    assert md[0].startswith("| controller | kind |") and "p1 cost (mm²)" in md[0]
+    assert len(md) == 3 and md[2].startswith("| ol | open_loop |")
+
+
+def test_colors_fixed_by_role_and_distinct():
+    colors = report.controller_colors([("a", "grc_damped", 0), ("ol", "open_loop", None), ("one", "grc", 1),
+                                       ("zero", "grc", 0), ("w", "grc_window", 1)])
+    assert colors["ol"] == "#0072B2" and colors["zero"] == "#009E73" and colors["one"] == "#CC79A7"
+    assert len(set(colors.values())) == 5 and list(colors) == ["a", "ol", "one", "zero", "w"]
+    assert report.controller_colors([("x", "grc", pd.NA)]) == {"x": "#E69F00"}
+
+
+def test_statistics_do_not_import_matplotlib_or_click():
+    code = ("import sys, grc.report as r, grc.check; import pandas as pd; "
+            "r.summary_table(pd.DataFrame(columns=['controller','file','n','cost']), "
+            "pd.DataFrame(columns=['controller','kind','lookahead','status','total_cost','file'])); "
+            "bad = [m for m in ('matplotlib', 'click') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+
+# ---------------------------------------------------------------- reading synthetic logs
+def test_load_and_table_on_synthetic_logs(experiment):
+    exp = report.load(experiment)
+    assert exp.order == ["open-loop", "grc-zero-step", "grc-one-step"]  # the scenario's order
+    assert exp.scenario_name == "quick" and len(exp.runs) == 9
+    table = report.summary_table(exp.steps, exp.runs, exp.plans, exp.order).set_index("controller")
+    ol, zero, one = (table.loc[c] for c in exp.order)
+    base = 10 * 11 + 19  # cost units per run at scale 1: 11 passage states x 10, 19 others x 1
+    assert ol["mean_cost_mm2"] == pytest.approx(3.0 * base + 3.0)  # + 0.1 x 30 states x mean run index 1
+    assert one["complete"] == 2 and one["aborted"] == 1
+    assert one["mean_cost_mm2"] == pytest.approx(base + 1.5)  # runs 0 and 1
+    assert zero["ratio_open_loop"] == pytest.approx((1.5 * base + 3) / (3 * base + 3))
+    assert ol["cost_mm2[passage 1]"] == pytest.approx(3.0 * 110 + 1.1)
+    assert zero["oscillation_mm[passage 1]"] == pytest.approx(40.0)  # 10 pairs x |+-2 mm| swings
+    assert ol["oscillation_mm[passage 1]"] == pytest.approx(0.0, abs=1e-9)
+    assert zero["peak_penetration_max_mm"] == pytest.approx(17.0)
+
+
+def test_computed_lateral_matches_logged(tmp_path):
+    exp = report.load(write_experiment(tmp_path, ["grc-zero-step"], runs=1, lateral=False, frames=False))
+    assert "lateral" not in exp.steps
+    lat = report.lateral_offset(exp.steps, "reached", exp.plans).to_numpy()
+    expected = [synthetic_lateral("zigzag", n) for n in exp.steps["n"]]
+    np.testing.assert_allclose(lat, expected, atol=1e-9)
+
+
+def test_frames_matched_to_passage_states(experiment):
+    exp = report.load(experiment)
+    frames = report.passage_frames(exp, report.all_passages(exp))
+    image, caption = frames[("open-loop", "passage 1")]
+    s = grc_scenario.from_data(exp.scenario_data)
+    assert image.shape == (round(s.real.height * 1e3), round(s.real.width * 1e3), 3)
+    assert caption == "run 0, state 15"
+
+
+# ---------------------------------------------------------------- end to end
+def test_report_end_to_end(experiment, tmp_path):
+    out = tmp_path / "rep"
+    t0 = time.perf_counter()
+    result = CliRunner().invoke(cli(), ["report", str(experiment), "--out", str(out), "--format", "png,svg"])
+    elapsed = time.perf_counter() - t0
+    assert result.exit_code == 0, result.output
+    names = {p.name for p in out.iterdir()}
+    for stem, _ in report.FIGURES:
+        assert {f"{stem}.png", f"{stem}.svg"} <= names
+    assert {"summary.csv", "summary.md", "index.html"} <= names
+    index = (out / "index.html").read_text()
+    for stem, _ in report.FIGURES:
+        assert f'src="{stem}.png"' in index and f'href="{stem}.svg"' in index
+    assert 'href="summary.csv"' in index and "oscillation" in index and "total variation" in index
+    csv = pd.read_csv(out / "summary.csv")
+    assert list(csv["controller"]) == ["open-loop", "grc-zero-step", "grc-one-step"]
+    assert "| open-loop |" in (out / "summary.md").read_text() and "| open-loop |" in result.stdout
+    assert elapsed < 15
+
+
+def test_report_single_controller_single_run_no_frames(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["grc-one-step"], runs=1, frames=False)
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 0, result.output
+    assert (exp_dir / "report" / "fig2_passages.png").exists()
+    assert "no camera frames logged" in result.stderr
+    assert "no open-loop controller: ratio column left blank" in result.stderr
+    row = pd.read_csv(exp_dir / "report" / "summary.csv").iloc[0]
+    assert row["runs"] == 1 and np.isnan(row["ratio_open_loop"])
+
+
+def test_bare_report_takes_newest_experiment(tmp_path, monkeypatch):
+    old = write_experiment(tmp_path / "logs", ["open-loop"], runs=1, frames=False, name="old")
+    new = write_experiment(tmp_path / "logs", ["open-loop"], runs=1, frames=False, name="new")
+    for f in old.rglob("*.mcap"):
+        os.utime(f, (1e9, 1e9))
+    monkeypatch.chdir(tmp_path)
+    assert report.find_experiment(None) == Path("logs") / "new"
+    result = CliRunner().invoke(cli(), ["report"])
+    assert result.exit_code == 0, result.output
+    assert (new / "report" / "index.html").exists() and not (old / "report").exists()
+
+
+def test_mixed_scenarios_are_refused(tmp_path):
+    write_experiment(tmp_path, ["open-loop"], runs=1, frames=False, name="a")
+    write_experiment(tmp_path, ["open-loop"], runs=1, frames=False, name="b")
+    result = CliRunner().invoke(cli(), ["report", str(tmp_path)])
+    assert result.exit_code == 2 and "2 scenarios" in result.stderr
+    assert not (tmp_path / "report").exists()
+
+
+@pytest.mark.parametrize("make", ["empty", "missing", "file"])
+def test_report_without_logs_exits_2(tmp_path, make):
+    target = tmp_path / "x"
+    if make == "empty":
+        target.mkdir()
+    elif make == "file":
+        target.write_text("not a folder")
+    result = CliRunner().invoke(cli(), ["report", str(target)])
+    assert result.exit_code == 2
+    assert "error" in result.stderr and ("no run logs" in result.stderr or "no such folder" in result.stderr
+                                         or "not a folder" in result.stderr)
+    assert "Traceback" not in result.output
+    assert not (target / "report").exists()
+
+
+def test_bare_report_without_logs_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(cli(), ["report"])
+    assert result.exit_code == 2 and "no run logs under logs/" in result.stderr
+
+
+def test_bad_format_is_usage_error(experiment):
+    result = CliRunner().invoke(cli(), ["report", str(experiment), "--format", "png,gif"])
+    assert result.exit_code == 2 and "gif" in result.output
+
+
+def test_damaged_log_is_skipped_with_a_note(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop"], runs=2, frames=False)
+    bad = exp_dir / "open-loop" / "run-001.mcap"
+    bad.write_bytes(b"garbage")
+    exp = report.load(exp_dir)
+    assert len(exp.runs) == 1 and any("skipped" in n and "run-001" in n for n in exp.notes)
+
+
+def test_passages_from_step_rows_without_a_plan():
+    steps, runs = frames_for({("c", 0): [1, 2, 3, 4, 5, 6]})
+    steps["passage"] = [None, "p1", "p1", None, "p2", "p2"]
+    assert report.passage_spans(None, "c", steps) == [("p1", 2, 3), ("p2", 5, 6)]
+    row = report.summary_table(steps, runs, None).iloc[0]
+    assert row["cost_mm2[p1]"] == 5.0 and row["cost_mm2[p2]"] == 11.0
+
+
+def test_report_with_runs_that_logged_no_steps(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=2, frames=False,
+                               abort={"grc-zero-step": (0, 0)})
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 0, result.output
+    row = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller").loc["grc-zero-step"]
+    assert (row["runs"], row["complete"], row["aborted"]) == (2, 1, 1)
