@@ -96,6 +96,8 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
     footprint = scenario.robot.footprint
     samples = perception.footprint_samples(footprint, settings)
     normals = path_normals(path)
+    # A real robot may refuse to go on past a cost spike (grc.backends.pr2: max_cost_mm2).
+    check_cost = getattr(backend, "check_cost", None)
     steps = 0
     cumulative = 0.0
     peak = 0.0
@@ -143,6 +145,8 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
                 _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, depth,
                           camera_every, footprint)
                 t = timings.add("logging", t)
+            if check_cost is not None:
+                check_cost(cost)  # after logging: the state that spiked is in the log
     except GrcError as e:
         status, reason = "aborted", str(e)
     except (ValueError, FloatingPointError, ArithmeticError) as e:
