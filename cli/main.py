@@ -198,9 +198,11 @@ def print_table(rows: list[dict]) -> None:
 @click.option("--resume", is_flag=True, help="Require an existing experiment folder and finish it.")
 @click.option("--camera-every", type=click.IntRange(min=0), default=10, show_default=True,
               help="Log a camera frame every K states (0: none).")
+@click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=600.0, show_default=True,
+              help="Abort an execution after this many wall seconds.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 def run(scenario_file, controller_names, runs, seed, backend, out, workers, executor, scheduler, resume,
-        camera_every, quiet) -> None:
+        camera_every, timeout, quiet) -> None:
     """Plan SCENARIO once, then execute it with each controller, logging every execution.
 
     With no SCENARIO, runs the paper's experiment (scenarios/paper.yaml) into logs/paper/.
@@ -221,7 +223,7 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
     if resume and not exp_dir.exists():
         raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")
     base_seed = s.seed if seed is None else seed
-    options = experiment.Options(backend=backend or s.backend.name, camera_every=camera_every)
+    options = experiment.Options(backend=backend or s.backend.name, camera_every=camera_every, timeout=timeout)
     todo = experiment.pending(tasks)
     click.echo(f"{s.name}: {len(tasks)} executions ({len(controllers)} controllers x {len(tasks) // len(controllers)}), "
                f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)

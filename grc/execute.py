@@ -80,12 +80,13 @@ def total_variation(values: np.ndarray) -> float:
 
 
 def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backend: Backend, seed: int, *,
-            writer=None, run: int = 0, camera_every: int = 10) -> dict[str, Any]:
+            writer=None, run: int = 0, camera_every: int = 10, timeout: float | None = None) -> dict[str, Any]:
     """Execute ``plan`` with controller ``spec`` on ``backend``; return the summary.
 
     Every state is written to ``writer`` (a ``grc.logs.RunWriter``) as it happens. A
     failure (backend error, non-finite measurement) ends the execution with status
-    ``aborted`` and its reason; it never raises for those.
+    ``aborted`` and its reason; it never raises for those. ``timeout`` (wall seconds)
+    aborts an execution that runs too long, e.g. a robot that stalls between moves.
     """
     wall0 = time.perf_counter()
     timings = Timings()
@@ -120,6 +121,8 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
         view = perception.observe(frame, model)
         t = timings.add("perception", t)
         for n in range(1, n_states + 1):
+            if timeout is not None and time.perf_counter() - wall0 > timeout:
+                raise BackendError(f"timeout: {timeout:g} s passed before state {n} of {n_states}")
             query = control.gradient_query(spec, path, n, current)
             gradient = _gradients(view, samples, query, settings, metric)
             t = timings.add("perception", t)
@@ -270,7 +273,7 @@ def execute_logged(scenario: Scenario, plan: Plan, task, options) -> dict[str, A
             return summary
         try:
             return execute(scenario, plan, spec, backend, task.seed, writer=writer, run=task.run,
-                           camera_every=options.camera_every)
+                           camera_every=options.camera_every, timeout=options.timeout)
         finally:
             backend.close()
 

@@ -52,10 +52,12 @@ class Task:
 
 @dataclass(frozen=True)
 class Options:
-    """How executions run. ``camera_every``: log a camera frame every K steps (0: never)."""
+    """How executions run. ``camera_every``: log a camera frame every K steps (0: never);
+    ``timeout``: wall seconds after which an execution is aborted (None: no limit)."""
 
     backend: str = "sim"
     camera_every: int = 10
+    timeout: float | None = 600.0
     backend_options: dict[str, Any] = field(default_factory=dict)
 
 

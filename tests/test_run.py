@@ -227,3 +227,12 @@ def test_dask_executor_gives_identical_runs(tmp_path, quick_logs):
         a = logs.read_run(out / "quick" / "open-loop" / f"run-{i:03d}.mcap")
         b = logs.read_run(tmp_path / "quick" / "open-loop" / f"run-{i:03d}.mcap")
         assert a.steps == b.steps and a.summary["total_cost"] == b.summary["total_cost"]
+
+
+def test_execution_timeout_aborts_with_reason(tmp_path):
+    r = run_cli("--out", str(tmp_path), "--runs", "1", "--workers", "1", "--controller", "open-loop",
+                "--timeout", "1e-6", "--camera-every", "0")
+    assert r.exit_code == 1
+    summary = logs.read_summary(tmp_path / "quick" / "open-loop" / "run-000.mcap")
+    assert summary["status"] == "aborted" and summary["reason"].startswith("timeout")
+    assert "aborted:" in r.output
