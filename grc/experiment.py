@@ -266,23 +266,22 @@ def iter_summaries(exp_dir: Path) -> Iterator[dict[str, Any]]:
 
 
 def cost_table(exp_dir: Path, controllers: list[str]) -> list[dict[str, Any]]:
-    """Per controller: executions, mean/min/max total cost, ratio of the mean to open loop's."""
+    """Per controller: executions, aborted ones, and mean/min/max total cost over the
+    complete ones, with the mean's ratio to open loop's (as ``grc report`` counts them)."""
     by: dict[str, list[dict[str, Any]]] = {}
     for s in iter_summaries(exp_dir):
         by.setdefault(s["controller"], []).append(s)
     rows = []
-    baseline = None
     for name in controllers + sorted(set(by) - set(controllers)):
         runs = by.get(name, [])
         if not runs:
             continue
-        costs = np.array([r["total_cost"] for r in runs], dtype=float)
-        row = {"controller": name, "kind": runs[0]["kind"], "runs": len(runs),
-               "aborted": sum(r["status"] != "complete" for r in runs),
-               "mean": float(costs.mean()), "min": float(costs.min()), "max": float(costs.max())}
-        if row["kind"] == "open_loop" and baseline is None:
-            baseline = row["mean"]
-        rows.append(row)
+        costs = np.array([r["total_cost"] for r in runs if r["status"] == "complete"], dtype=float)
+        stat = (lambda f: float(f(costs))) if len(costs) else (lambda f: float("nan"))
+        rows.append({"controller": name, "kind": runs[0]["kind"], "runs": len(runs),
+                     "aborted": len(runs) - len(costs), "mean": stat(np.mean), "min": stat(np.min),
+                     "max": stat(np.max)})
+    baseline = next((r["mean"] for r in rows if r["kind"] == "open_loop"), None)
     for row in rows:
         row["ratio"] = row["mean"] / baseline if baseline else float("nan")
     return rows

@@ -9,8 +9,8 @@ materials:
   foam: {sensitivity: 1.0}
 
 blocks:
-  - {name: L, rect: [0.000, 0.090, 0.085, 0.060]}
-  - {name: R, rect: [0.155, 0.090, 0.085, 0.060]}
+  - {name: L, rect: [0.000, 0.090, 0.075, 0.060]}
+  - {name: R, rect: [0.165, 0.090, 0.075, 0.060]}
 
 start: [0.120, 0.025, 0.0]
 goal: [0.120, 0.190, 0.0]
@@ -18,7 +18,7 @@ goal: [0.120, 0.190, 0.0]
 planner: {headings: 16, w: 0.5}
 
 perturbations:
-  - {op: narrow, between: [L, R], by: 0.006, shift: 0.010}
+  - {op: narrow, between: [L, R], by: 0.004, shift: 0.010}
   - {op: jitter, blocks: [L, R], amplitude: 0.0015, seed: 3}
   - {op: stiffness, blocks: [R], factor: 1.2}
 
