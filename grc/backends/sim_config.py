@@ -12,22 +12,24 @@ from typing import Literal
 
 from grc.config import require
 
-# The largest stable step of the calibrated foam (unit multipliers) at a 10 mm lattice,
+# The default physics step of the calibrated foam (unit multipliers) at a 10 mm lattice,
 # seconds. Particle mass scales with spacing^2 while the lattice springs and their
 # damping do not (that keeps the material the same at every spacing), so the damping
-# rate per particle grows as 1/spacing^2 and the stable step shrinks as spacing^2:
-# measured 10 ms at 10 mm, 5.6 ms at 7.5 mm, 2.5 ms at 5 mm (bench/bench_sim.py).
-STABLE_DT_AT_10MM = 0.010
+# rate per particle grows as 1/spacing^2 and the stable step shrinks as spacing^2.
+# Largest stable step found by ``bench/bench_sim.py --dt-search`` (a 15 mm push and
+# release): 9 ms at 10 mm, 5 ms at 7.5 mm, 2 ms at 5 mm.
+DEFAULT_DT_AT_10MM = 0.008
 
 
 def stable_dt(spacing: float, stiffness: float = 1.0, damping: float = 1.0) -> float:
     """Default physics step (s) for lattice ``spacing`` (m) and the stiffest and most
-    damped materials' multipliers: 80 % of the largest stable step.
+    damped materials' multipliers: 8 ms at 10 mm, scaling as ``spacing^2``, divided by
+    ``sqrt(stiffness)`` or ``damping`` when above 1.
 
-    >>> round(stable_dt(0.01), 6), round(stable_dt(0.005), 6)
-    (0.008, 0.002)
+    >>> round(stable_dt(0.01), 6), round(stable_dt(0.005), 6), round(stable_dt(0.01, stiffness=4.0), 6)
+    (0.008, 0.002, 0.004)
     """
-    return 0.8 * STABLE_DT_AT_10MM * (spacing / 0.01) ** 2 / max(1.0, stiffness**0.5, damping)
+    return DEFAULT_DT_AT_10MM * (spacing / 0.01) ** 2 / max(1.0, stiffness**0.5, damping)
 
 
 @dataclass(frozen=True)
@@ -39,22 +41,29 @@ class SimSettings:
     ``model``: how the foam lattice is solved. ``pymunk``: dynamics (mass, damped
     springs, contacts), the design card's choice. ``quasistatic``: the linearized lattice
     solved for equilibrium at each pose with frictionless contact; path-independent, so
-    it cannot plough, fold, tunnel or explode (and it is faster). pymunk's lattice is
-    crushed by one-sided wall penetrations beyond about 2 cm, which open-loop execution of
-    the paper scenario reaches in passage 3 (bench/bench_sim.py).
-    ``spacing``: foam lattice spacing, m. 10 mm keeps the camera's area loss within a
-    few per cent of the 5 mm lattice at a third of the cost (bench/bench_sim.py).
+    it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. pymunk's
+    lattice is crushed by one-sided penetrations along a wall well beyond 2 cm: open-loop
+    runs of the paper scenario (2.5 cm in passage 3) complete at the defaults (15 of 15
+    seeds) but not at 7.5 or 5 mm, nor with dt 7.5 ms (1 of 5 aborted) or without
+    ``reseat`` (2 of 5 aborted). See bench/bench_sim.py.
+    ``spacing``: foam lattice spacing, m. 10 mm: finer lattices do not track the
+    overlap cost better (camera/overlap ratio 1.33 / 1.26 / 1.27 at 10 / 7.5 / 5 mm on
+    the paper's planned path, 0.94 / 0.96 / 0.96 open loop in the real world), cost 2.5
+    and 12 times as much per move, and crush sooner.
     ``dt``: physics step, s; ``None`` picks ``stable_dt(spacing, stiffest material)``,
     further capped so the robot moves at most half a contact radius per step.
-    ``iterations``: contact/constraint solver iterations; 4 is stable at 5-10 mm, 1-2
-    explode at 5 mm.
+    ``iterations``: contact/constraint solver iterations; 4 is stable at 5-10 mm (the
+    prototype: 1-2 explode at 5 mm; 8 or 16 do not stop the crushing above).
 
     Motion (the PR2 holding the robot rigidly)
     ------------------------------------------
     ``max_speed``: fastest speed of any footprint point while moving, m/s.
-    ``max_turn_rate``: rad/s; the turn is slowed further so no point exceeds ``max_speed``.
+    ``max_turn_rate``: rad/s; the turn is slowed further so no point exceeds ``max_speed``
+    (for the paper's L that bound, 1.4 rad/s, is the one that acts).
     ``settle_time``: after a move the foam settles for at most this long, s ...
-    ``settle_speed``: ... or until every particle is slower than this, m/s.
+    ``settle_speed``: ... or until every particle is slower than this, m/s. The foam is
+    then within 0.4-0.7 mm of equilibrium (slow overdamped modes); 0.5 mm/s gets 0.16 mm
+    for 35 % more time. Crushed contact chatters and always takes ``settle_time``.
     ``actuator_noise_std``: ``[x, y, theta]`` standard deviations (m, m, rad) of the
     error between the commanded and the reached pose, drawn from the reset's seed.
     ``actuator_bias``: ``[x, y, theta]`` constant error added to every reached pose.
@@ -74,23 +83,26 @@ class SimSettings:
     with 0.5) and the foam folds sooner.
     ``reseat``: the glue keeps a particle whose rest position the robot covers at the
     robot surface nearest that rest position; a particle carried along ahead of a face
-    (ploughed) is put back there. Without it a 1 cm one-sided pass along a wall drags
-    particles 19 mm and the camera over-reads the cost by 12 %; with it, 11 mm and 1 %.
+    (ploughed) is put back there, and one whose centre the robot swallowed is pushed
+    out. Without it a 1 cm one-sided pass along a wall drags particles 19 mm (with it
+    13 mm), and 2 of 5 open-loop paper runs abort.
 
     Speed and guards
     ----------------
     ``sleeping``: let blocks the robot does not touch sleep (each block sleeps alone:
-    its anchor springs tie it to the static body, which joins no sleep group).
+    its anchor springs tie it to the static body, which joins no sleep group); no less
+    accurate than staying awake.
     ``sleep_time``: a block idle (slower than ``settle_speed``) this long sleeps, s.
     ``max_particle_speed``: a particle faster than this means the simulation exploded,
-    m/s; the backend stops with ``BackendError``.
+    m/s; the backend stops with ``BackendError``. Particles snapping round a robot
+    corner reach 2-3 m/s; an explosion passes 20 m/s within a few steps.
     ``max_displacement``: a particle further than this from its rest position, m, means
     the foam tore or exploded: ``BackendError``.
     ``fold_check``: raise ``BackendError`` when the foam stays folded: a lattice
     triangle inverted in a block the robot no longer touches (its dent would never
-    recover). Triangles inverted under the robot (one-sided passes deeper than about
-    1.5 cm) are counted in ``Frame.truth["inverted_triangles"]``; they unfold when the
-    robot leaves (measured) unless this check fires.
+    recover). Triangles inverted under the robot (one-sided passes along a wall of 1 cm
+    and more) are counted in ``Frame.truth["inverted_triangles"]``; they unfold when the
+    robot leaves (measured: dents under 0.1 mm after 1.5 and 2 cm passes).
     """
 
     model: Literal["pymunk", "quasistatic"] = "pymunk"
@@ -139,7 +151,9 @@ class SimSettings:
                 "contact_radius",
                 f"must be in (0, spacing) = (0, {self.spacing}) m, got {self.contact_radius}",
             )
-        require(self.robot_corner_radius >= 0.0, "robot_corner_radius", f"must be >= 0 m, got {self.robot_corner_radius}")
+        require(
+            self.robot_corner_radius >= 0.0, "robot_corner_radius", f"must be >= 0 m, got {self.robot_corner_radius}"
+        )
         gap = self.spacing - 2.0 * self.radius
         require(
             gap < 2.0 * self.robot_corner_radius,
