@@ -28,20 +28,23 @@ robot:
   # An 8 cm square with one 4 cm quadrant removed, robot frame, metres.
   footprint: [[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020], [-0.055, 0.020]]
 
-start: [0.210, 0.025, 0.0]   # cell (42, 5), heading 0
+# The seed authors start at cell (42, 5), where the robot's top edge is flush with A2's
+# lower edge; with the real blocks' shapes altered by up to 2 mm it would start inside
+# the foam and the reference frames would miss the foam it hides. One cell lower:
+start: [0.210, 0.020, 0.0]   # cell (42, 4), heading 0
 goal: [0.210, 0.520, 0.0]    # cell (42, 104), heading 0
 
 planner: {headings: 16, w: 0.5, heading_weight: 1.0}
 
 perturbations:
-  # Passage 1 (row A): both gaps a little narrower.
-  - {op: narrow, between: [A1, A2], by: 0.008, shift: 0.000}
-  - {op: narrow, between: [A2, A3], by: 0.008, shift: 0.000}
-  # Passage 2 (row B): narrower and offset more.
+  # Passage 1 (row A): both gaps 16 mm narrower (8 mm a side).
+  - {op: narrow, between: [A1, A2], by: 0.016, shift: 0.000}
+  - {op: narrow, between: [A2, A3], by: 0.016, shift: 0.000}
+  # Passage 2 (row B): 6 mm narrower and offset 12 mm (15 mm on one side).
   - {op: narrow, between: [B1, B2], by: 0.006, shift: 0.012}
-  # Passage 3 (row C): narrowest and offset most.
-  - {op: narrow, between: [C1, C2], by: 0.010, shift: -0.016}
-  - {op: narrow, between: [C2, C3], by: 0.010, shift: 0.016}
+  # Passage 3 (row C): 10 mm narrower and offset 12 mm (17 mm on one side).
+  - {op: narrow, between: [C1, C2], by: 0.010, shift: -0.012}
+  - {op: narrow, between: [C2, C3], by: 0.010, shift: 0.012}
   # Every block's shape slightly altered.
   - {op: jitter, blocks: [A1, A2, A3, B1, B2, C1, C2, C3], amplitude: 0.002, seed: 11}
 

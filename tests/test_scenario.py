@@ -23,7 +23,7 @@ def test_paper_scenario_facts():
     s = scenario.load(ROOT / "scenarios" / "paper.yaml")
     assert s.model.shape == (116, 84)
     assert len(s.model.blocks) == 8
-    assert np.allclose(s.start, [0.21, 0.025, 0]) and np.allclose(s.goal, [0.21, 0.52, 0])
+    assert np.allclose(s.start, [0.21, 0.02, 0]) and np.allclose(s.goal, [0.21, 0.52, 0])
     assert [p.name for p in s.passages] == ["passage 1", "passage 2", "passage 3"]
     assert {c.kind for c in s.controllers} >= {"open_loop", "grc", "grc_damped"}
 
