@@ -236,3 +236,36 @@ def test_execution_timeout_aborts_with_reason(tmp_path):
     summary = logs.read_summary(tmp_path / "quick" / "open-loop" / "run-000.mcap")
     assert summary["status"] == "aborted" and summary["reason"].startswith("timeout")
     assert "aborted:" in r.output
+
+
+def test_every_logged_message_validates_against_its_schema(quick_logs):
+    pytest.importorskip("jsonschema")
+    from grc.channels import CHANNELS
+
+    out, _ = quick_logs
+    path = out / "quick" / "grc-one-step" / "run-001.mcap"
+    seen = 0
+    for spec in CHANNELS:
+        messages = logs.read_topic(path, spec.topic)
+        assert messages or spec.topic == "/grc/truth", f"nothing on {spec.topic}"
+        for m in messages[:20]:
+            logs.validate(spec.topic, m)
+            seen += 1
+    assert seen > 50
+
+
+def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path):
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "cli.main", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1",
+           "--controller", "open-loop", "--camera-every", "1"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(out.glob("quick/*/run-*.mcap")):
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    assert not list(out.rglob("*.part"))
+    for f in out.glob("quick/*/run-*.mcap"):
+        assert logs.read_summary(f)["status"] == "complete"

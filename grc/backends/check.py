@@ -1,10 +1,11 @@
 """``check_backend``: does a backend keep the ``Backend`` contract? (gymnasium's
 ``env_checker`` in spirit: types, shapes, units, determinism under a seed.)
 
-Run it on every backend, simulated or real:
+Run it on every backend, simulated or real (tests/test_sim.py and tests/test_pr2.py
+do)::
 
->>> problems = check_backend(make_backend("sim", scenario), scenario)   # doctest: +SKIP
->>> assert not problems, "\\n".join(problems)                          # doctest: +SKIP
+    problems = check_backend(make_backend("sim", scenario), scenario)
+    assert not problems, "\\n".join(problems)
 
 It drives the robot a few millimetres from the start pose and back, and closes the
 backend at the end. A real robot is not bit-for-bit repeatable: pass
