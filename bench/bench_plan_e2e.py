@@ -5,7 +5,9 @@
 Times ``grc.plans.plan_scenario`` on scenarios/paper.yaml (84 x 116 cells of 5 mm, 16
 headings) and on the same environment at 2.5 mm cells and 32 headings, next to a plain
 heapq A* searching the same cost volume (bench_planner.heapq_astar). Median of repeats;
-warm-up first so numba's compilation is excluded. Timings are reported, never asserted.
+warm-up first so numba's compilation is excluded and the footprint kernels are cached
+("cold kernels" clears that cache before each repeat). Timings are reported, never
+asserted.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_planner import heapq_astar  # noqa: E402
 
-from grc import scenario  # noqa: E402
+from grc import cost, scenario  # noqa: E402
 from grc.plans import lattice_endpoints, model_cost_volume, plan_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,11 +50,17 @@ def main() -> None:
         volume = model_cost_volume(s)
         start, goal = lattice_endpoints(s, volume)
         ours = median_ms(lambda: plan_scenario(s), reps)
+
+        def cold():
+            cost._footprint_kernels.cache_clear()
+            plan_scenario(s)
+
+        cold_ms = median_ms(cold, reps)
         cv = median_ms(lambda: model_cost_volume(s), reps)
         base = median_ms(lambda: heapq_astar(volume.cost, start, goal, s.planner.w, s.planner.heading_weight), 3)
         states = volume.cost.size
         print(f"{label:<16} {states:>9,} states  cost volume {cv:6.1f} ms  end to end {ours:6.1f} ms  "
-              f"heapq search alone {base:7.1f} ms  ratio {(base + cv) / ours:5.1f}x")
+              f"(cold kernels {cold_ms:6.1f} ms)  heapq search alone {base:7.1f} ms  ratio {(base + cv) / ours:5.1f}x")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ state is invalid (``inf``) when its footprint leaves the map or touches a rigid 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -32,7 +33,18 @@ class Footprints:
 
 
 def footprint_kernels(footprint: np.ndarray, cell: float, headings: int, samples: int = 8) -> Footprints:
-    """Rasterize the footprint at each of ``headings`` headings, area-weighted."""
+    """Rasterize the footprint at each of ``headings`` headings, area-weighted.
+
+    Cached per (footprint, cell, headings, samples): a Pareto sweep or an experiment plans
+    one robot many times, and the kernels are a third of the cost volume's time.
+    """
+    fp = np.ascontiguousarray(footprint, dtype=float)
+    return _footprint_kernels(fp.tobytes(), fp.shape, float(cell), int(headings), int(samples))
+
+
+@functools.lru_cache(maxsize=16)
+def _footprint_kernels(key: bytes, shape: tuple[int, ...], cell: float, headings: int, samples: int) -> Footprints:
+    footprint = np.frombuffer(key, dtype=float).reshape(shape)
     reach = float(np.max(np.linalg.norm(footprint, axis=1)))
     radius = int(np.ceil(reach / cell)) + 1
     size = 2 * radius + 1
@@ -40,6 +52,7 @@ def footprint_kernels(footprint: np.ndarray, cell: float, headings: int, samples
     for k in range(headings):
         poly = transform_points([radius * cell, radius * cell, TAU * k / headings], footprint)
         kernels[k] = coverage(poly, (size, size), cell, samples=samples)
+    kernels.flags.writeable = False  # shared by every caller of the cache
     return Footprints(kernels, radius)
 
 
