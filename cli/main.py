@@ -8,6 +8,7 @@ need them, so ``grc --help`` answers fast.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -227,30 +228,31 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
     todo = experiment.pending(tasks)
     click.echo(f"{s.name}: {len(tasks)} executions ({len(controllers)} controllers x {len(tasks) // len(controllers)}), "
                f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)
-    pool = experiment.make_executor(executor, workers or experiment.default_workers(), scheduler) if todo else None
-    bar = progress_printer(len(todo), quiet)
     failures: list[str] = []
+    from grc import stop
 
-    def on_done(task, summary):
-        if summary.get("status") != "complete":
-            failures.append(f"{task.path}: {summary.get('reason')}")
-        if bar is not None:
-            bar.update(1)
-
-    try:
-        if bar is not None:
-            bar.__enter__()
-        outcome = experiment.run_experiment(s, exp_dir, tasks, options, base_seed=base_seed, executor=pool,
-                                            on_done=on_done)
-    except KeyboardInterrupt:
-        click.echo(f"\ninterrupted: complete logs are kept in {exp_dir}; resume with: "
-                   f"grc run {scenario_file} --out {out} --resume", err=True)
-        sys.exit(130)
-    finally:
-        if bar is not None:
-            bar.__exit__(None, None, None)
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(stop.on_sigint())
+        pool = experiment.make_executor(executor, workers or experiment.default_workers(), scheduler) if todo else None
         if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+            stack.callback(pool.shutdown, wait=False, cancel_futures=True)
+        bar = progress_printer(len(todo), quiet)
+        if bar is not None:
+            stack.enter_context(bar)
+
+        def on_done(task, summary):
+            if summary.get("status") != "complete":
+                failures.append(f"{task.path}: {summary.get('reason')}")
+            if bar is not None:
+                bar.update(1)
+
+        try:
+            outcome = experiment.run_experiment(s, exp_dir, tasks, options, base_seed=base_seed, executor=pool,
+                                                on_done=on_done)
+        except KeyboardInterrupt:
+            click.echo(f"\ninterrupted: complete logs are kept in {exp_dir}; resume with: "
+                       f"grc run {scenario_file} --out {out} --resume", err=True)
+            sys.exit(130)
     print_table(outcome.table)
     click.echo(f"{outcome.completed + outcome.aborted} executed, {outcome.skipped} kept, "
                f"{outcome.aborted} aborted in {outcome.wall_s:.1f} s -> {exp_dir}", err=True)

@@ -11,7 +11,8 @@ is the next state's sensing frame.
 Derived measures, all from the camera and the measured pose:
 
 - ``lateral`` (m): signed offset of the reached position from the planned one,
-  perpendicular to the planned direction of travel (positive to the left).
+  perpendicular to the planned direction of travel (positive to the left);
+  ``commanded_lateral`` the same for the commanded target ``Q*_n``.
 - ``penetration`` (m): deepest point of the footprint at the reached pose inside the
   *undeformed* foam (the reference frame's mask): how far the robot pushed in.
 - ``oscillation`` (m): total variation of ``lateral`` over the execution,
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from grc import __version__, control, perception
+from grc import __version__, control, perception, stop
 from grc.backends import Backend, Frame
 from grc.errors import BackendError, GrcError
 from grc.geometry import transform_points, wrap_angle
@@ -53,21 +54,15 @@ def path_normals(path: np.ndarray) -> np.ndarray:
 
     The direction is the central difference of the planned positions (one-sided at the
     ends); a state where the path only turns on the spot has a zero normal.
+
+    >>> path_normals(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.]]))[1].tolist()
+    [-0.0, 1.0]
     """
     xy = path[:, :2]
     tangent = np.gradient(xy, axis=0) if len(xy) > 1 else np.zeros_like(xy)
     norm = np.linalg.norm(tangent, axis=1, keepdims=True)
     unit = np.divide(tangent, norm, out=np.zeros_like(tangent), where=norm > 0)
     return np.c_[-unit[:, 1], unit[:, 0]]
-
-
-def lateral_offsets(path: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Signed offsets (m) of ``positions[n]`` from ``path[n]``, positive left of travel.
-
-    >>> lateral_offsets(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.]]), np.array([[0, 0], [1, 0.5], [2, -1]]))
-    array([ 0. ,  0.5, -1. ])
-    """
-    return np.einsum("ij,ij->i", positions - path[:, :2], path_normals(path))
 
 
 def total_variation(values: np.ndarray) -> float:
@@ -102,7 +97,7 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
     steps = 0
     cumulative = 0.0
     peak = 0.0
-    laterals = [0.0]
+    laterals: list[float] = []
     status, reason = "complete", ""
     try:
         t = time.perf_counter()
@@ -118,9 +113,11 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
             t = timings.add("logging", t)
         state = control.initial_state(spec, 3)
         current = np.asarray(frame.pose, dtype=float)
+        laterals.append(float((current[:2] - path[0, :2]) @ normals[0]))
         view = perception.observe(frame, model)
         t = timings.add("perception", t)
         for n in range(1, n_states + 1):
+            stop.check()  # Ctrl-C stops here, between states, never inside the physics
             if timeout is not None and time.perf_counter() - wall0 > timeout:
                 raise BackendError(f"timeout: {timeout:g} s passed before state {n} of {n_states}")
             query = control.gradient_query(spec, path, n, current)
@@ -143,10 +140,11 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
             cumulative += cost
             peak = max(peak, depth)
             lateral = float((reached[:2] - path[n, :2]) @ normals[n])
+            commanded = float((step.target[:2] - path[n, :2]) @ normals[n])
             laterals.append(lateral)
             if writer is not None:
-                _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, depth,
-                          camera_every, footprint)
+                _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, commanded,
+                          depth, camera_every, footprint)
                 t = timings.add("logging", t)
             if check_cost is not None:
                 check_cost(cost)  # after logging: the state that spiked is in the log
@@ -216,8 +214,8 @@ def _log_start(writer, scenario: Scenario, plan: Plan, frame: Frame, backend: Ba
     writer.image(frame.image, "jpeg", frame.t)
 
 
-def _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, depth, camera_every,
-              footprint) -> None:
+def _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, commanded, depth,
+              camera_every, footprint) -> None:
     if frame.truth:
         writer.truth({"n": n, **frame.truth})
     if camera_every and n % camera_every == 0:
@@ -240,6 +238,7 @@ def _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, pla
         "planned_cost": planned_cost,
         "t": float(frame.t),
         "lateral": lateral,
+        "commanded_lateral": commanded,
         "penetration": depth,
         "heading_error": float(wrap_angle(reached[2] - path[n, 2])),
         "visible_area": float(view.area_mm2),

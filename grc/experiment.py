@@ -26,14 +26,14 @@ import subprocess
 import sys
 import time
 import zlib
-from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from grc import __version__
+from grc import __version__, stop
 from grc.control import ControllerSpec
 from grc.errors import GrcError
 from grc.plans import Plan, plan_scenario
@@ -199,7 +199,8 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Exec
         return None
     import multiprocessing
 
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=stop.install)
 
 
 class _DaskExecutor(Executor):
@@ -229,18 +230,30 @@ def execute_task(scenario: Scenario, plan: Plan, task: Task, options: Options) -
 
 def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Options, executor: Executor | None,
               on_done: Callable[[Task, dict[str, Any]], None]) -> None:
-    """Execute ``tasks`` inline or on ``executor``, calling ``on_done`` as each finishes."""
+    """Execute ``tasks`` inline or on ``executor``, calling ``on_done`` as each finishes.
+
+    A stop request (``grc.stop``) cancels what has not started; running executions stop
+    at their next state, and ``KeyboardInterrupt`` is raised here.
+    """
     if executor is None:
         for t in tasks:
+            stop.check()
             on_done(t, execute_task(scenario, plan, t, options))
         return
     futures: dict[Future, Task] = {executor.submit(execute_task, scenario, plan, t, options): t for t in tasks}
+    waiting = set(futures)
     try:
-        for f in as_completed(futures):
-            on_done(futures[f], f.result())
+        while waiting:
+            done, waiting = wait(waiting, timeout=0.2, return_when=FIRST_COMPLETED)
+            for f in done:
+                on_done(futures[f], f.result())
+            stop.check()
     except BaseException:
         for f in futures:
             f.cancel()
+        # Executions already handed to workers stop at their next state; wait for them so
+        # that the caller's clean-up sees every file they leave.
+        wait([f for f in futures if not f.cancelled()], timeout=60)
         raise
 
 

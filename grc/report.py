@@ -420,7 +420,8 @@ def lateral_offset(steps: "pd.DataFrame", pose: str = "reached",
         Step rows (``planned_x``, ``planned_y``, ``<pose>_x``, ``<pose>_y``, ``n``,
         ``file``, ``controller``).
     pose : {"reached", "target"}
-        Which pose. For ``reached`` a logged ``lateral`` column wins where it has values.
+        Which pose. A logged ``lateral`` (reached) or ``commanded_lateral`` (target)
+        column wins where it has values.
     plans : mapping of controller -> plan, optional
         Gives ``Q_{n-1}`` for the first step of a run; without it the first step takes
         the direction of the next segment.
@@ -435,8 +436,9 @@ def lateral_offset(steps: "pd.DataFrame", pose: str = "reached",
     if not len(steps):
         return pd.Series(dtype=float, index=steps.index)
     computed = _computed_lateral(steps, pose, plans)
-    if pose == "reached" and "lateral" in steps:
-        logged = pd.to_numeric(steps["lateral"], errors="coerce")
+    column = {"reached": "lateral", "target": "commanded_lateral"}[pose]
+    if column in steps:
+        logged = pd.to_numeric(steps[column], errors="coerce")
         return logged.where(logged.notna(), computed)
     return computed
 

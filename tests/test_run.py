@@ -254,15 +254,17 @@ def test_every_logged_message_validates_against_its_schema(quick_logs):
     assert seen > 50
 
 
-def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path):
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path, workers):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "cli.main", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1",
-           "--controller", "open-loop", "--camera-every", "1"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cmd = [sys.executable, "-m", "cli.main", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", workers,
+           "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(out.glob("quick/*/run-*.mcap")):
         time.sleep(0.02)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal does: the whole process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err

@@ -1,0 +1,61 @@
+"""Cooperative stopping: Ctrl-C asks the execution loop to stop at the next state.
+
+A ``KeyboardInterrupt`` raised wherever Python happens to be can land inside a
+finalizer (pymunk frees its bodies from one), where it is printed and swallowed, and
+the run goes on. So the command line installs ``on_sigint``: the first Ctrl-C only
+sets a flag, which the executor checks between states and turns into a
+``KeyboardInterrupt`` there; a second Ctrl-C interrupts at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+from typing import Iterator
+
+_requested = False
+
+
+def requested() -> bool:
+    """Whether a stop was asked for (and not cleared)."""
+    return _requested
+
+
+def request() -> None:
+    global _requested
+    _requested = True
+
+
+def clear() -> None:
+    global _requested
+    _requested = False
+
+
+def check() -> None:
+    """Raise ``KeyboardInterrupt`` if a stop was asked for: call at safe points."""
+    if _requested:
+        raise KeyboardInterrupt
+
+
+def _handler(signum, frame) -> None:
+    if _requested:
+        raise KeyboardInterrupt
+    request()
+
+
+def install() -> None:
+    """Make SIGINT request a stop (for worker processes: ``ProcessPoolExecutor(initializer=install)``)."""
+    clear()
+    signal.signal(signal.SIGINT, _handler)
+
+
+@contextlib.contextmanager
+def on_sigint() -> Iterator[None]:
+    """Within the block, the first SIGINT requests a stop and the second interrupts."""
+    previous = signal.signal(signal.SIGINT, _handler)
+    clear()
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        clear()
