@@ -350,3 +350,17 @@ def test_pareto_sweep_two_routes():
 def test_pareto_sweep_needs_weights():
     with pytest.raises(PlanningError, match="no weights"):
         pareto_sweep(np.zeros((1, 2, 2)), (0, 0, 0), (1, 1, 0), [])
+
+
+def test_paper_scenario_plan_is_the_optimum():
+    """`grc plan scenarios/paper.yaml` returns the optimum of the full 159k-state lattice."""
+    from pathlib import Path
+
+    from grc import plans, scenario
+
+    s = scenario.load(Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml")
+    plan = plans.plan_scenario(s)
+    volume = plans.model_cost_volume(s)
+    start, goal = plans.lattice_endpoints(s, volume)
+    best = reference_value(volume.cost, start, goal, s.planner.w, s.planner.heading_weight)
+    assert plan.value == pytest.approx(best, rel=1e-9)
