@@ -7,6 +7,7 @@ a real camera estimates one from markers (see ``grc.perception``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -34,16 +35,21 @@ class Calibration:
 
     def to_plane(self, pixels) -> np.ndarray:
         """Pixel coordinates ``(..., 2)`` to plane points ``(..., 2)`` in metres."""
-        return _apply(np.linalg.inv(self.homography), pixels)
+        return _apply(self._inverse, pixels)
 
-    @property
+    @cached_property
+    def _inverse(self) -> np.ndarray:
+        return np.linalg.inv(self.homography)
+
+    # Cached: the perception loop asks for the scale at every state.
+    @cached_property
     def px_per_m(self) -> float:
         """Mean linear scale at the image centre, pixels per metre."""
         centre = self.to_plane(np.array(self.image_size, dtype=float) / 2)
         step = self.to_pixels(np.array([centre, centre + [1e-3, 0.0], centre + [0.0, 1e-3]]))
         return float((np.linalg.norm(step[1] - step[0]) + np.linalg.norm(step[2] - step[0])) / 2e-3)
 
-    @property
+    @cached_property
     def m2_per_px(self) -> float:
         """Plane area of one pixel near the image centre, square metres."""
         return 1.0 / self.px_per_m**2

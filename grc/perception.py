@@ -388,8 +388,12 @@ def _flat_pixels(image: np.ndarray) -> np.ndarray:
     return spread <= 3 * float(np.median(spread)) + 1
 
 
-def _sample_pixels(images, region: np.ndarray | None, blur: int, max_samples: int = 60_000):
-    """Colour samples ``(n, 3)`` from flat pixels of all frames, and whether each is in ``region``."""
+def _sample_pixels(images, region: np.ndarray | None, blur: int, max_samples: int = 20_000):
+    """Colour samples ``(n, 3)`` from flat pixels of all frames, and whether each is in ``region``.
+
+    20,000 samples estimate four colour modes well and keep k-means at ~70 ms: it runs
+    once per execution, before the first state.
+    """
     colours, inside = [], []
     per_frame = max(1, max_samples // len(images))
     for img in images:
