@@ -808,7 +808,7 @@ def _planned_cost(exp: Experiment) -> np.ndarray | None:
 def _band_figure(exp: Experiment, colors: Mapping[str, str], column: str, ylabel: str, title: str,
                  planned: np.ndarray | None, mark_aborted: bool):
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7.5, 3.6), layout="constrained")
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), layout="constrained")
     _shade_passages(ax, all_passages(exp))
     stats = state_stats(exp.steps, column)
     for name in exp.order:
@@ -836,7 +836,8 @@ def _band_figure(exp: Experiment, colors: Mapping[str, str], column: str, ylabel
     ax.set_title(title, fontsize=10)
     ax.margins(x=0.01)
     ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
-    ax.legend(fontsize=7, loc="upper left", framealpha=0.85)
+    # Below the axes: inside it hid the passage labels and, in figure 3a, the peaks.
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=7, frameon=False)
     ax.grid(alpha=0.25, lw=0.5)
     return fig
 

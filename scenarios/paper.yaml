@@ -48,10 +48,12 @@ perturbations:
   # Every block's shape slightly altered.
   - {op: jitter, blocks: [A1, A2, A3, B1, B2, C1, C2, C3], amplitude: 0.002, seed: 11}
 
+# Each row of blocks, 2 cm either side: where the robot's reference point is while it
+# pushes through that row's gap.
 passages:
-  - {name: passage 1, region: [0.0, 0.030, 0.42, 0.185]}
-  - {name: passage 2, region: [0.0, 0.190, 0.42, 0.350]}
-  - {name: passage 3, region: [0.0, 0.355, 0.42, 0.515]}
+  - {name: passage 1, region: [0.0, 0.065, 0.42, 0.185]}
+  - {name: passage 2, region: [0.0, 0.230, 0.42, 0.350]}
+  - {name: passage 3, region: [0.0, 0.395, 0.42, 0.515]}
 
 camera: {px_per_mm: 1.0, noise_std: 4.0}
 
