@@ -140,3 +140,17 @@ def to_mapping(obj: Any) -> Any:
     if hasattr(obj, "tolist"):
         return obj.tolist()
     return obj
+
+
+def with_overrides(settings: T, overrides: Mapping[str, Any], field: str = "") -> T:
+    """``settings`` with some fields replaced, validated as ``from_mapping`` does.
+
+    >>> @dataclasses.dataclass(frozen=True)
+    ... class Sim:
+    ...     spacing: float = 0.01
+    >>> with_overrides(Sim(), {"spacing": 0.005})
+    Sim(spacing=0.005)
+    """
+    if not overrides:
+        return settings
+    return from_mapping(type(settings), {**to_mapping(settings), **overrides}, field)

@@ -346,7 +346,6 @@ def _astar(c, K, ny, nx, start, goal, w, mdx, mdy, mdk, mlen, heading_sq, lexico
     n = c.size
     plane = ny * nx
     n_moves = mdx.size
-    gk = goal // plane
     gy = (goal // nx) % ny
     gx = goal % nx
     h_scale = 1.0 - w

@@ -3,7 +3,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from grc.cost import cost_volume, footprint_kernels, state_cost
-from grc.geometry import points_in_polygon, polygon_area, rect_polygon, transform_points
+from grc.geometry import polygon_area, rect_polygon, transform_points
 from grc.scenario import PAPER_FOOTPRINT
 from grc.world import Block, Material, World, rasterize
 

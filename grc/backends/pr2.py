@@ -51,7 +51,7 @@ from grc.backends.pr2_config import (
     transform,
 )
 from grc.calibration import Calibration
-from grc.config import FieldError, from_mapping, to_mapping
+from grc.config import FieldError, with_overrides
 from grc.errors import BackendError, GrcError
 
 LOG = logging.getLogger(__name__)
@@ -272,12 +272,10 @@ class PR2Backend:
     name = "pr2"
 
     def __init__(self, scenario, **options):
-        settings = scenario.backend.pr2
-        if options:
-            try:
-                settings = from_mapping(PR2Settings, {**to_mapping(settings), **options}, "backend.pr2")
-            except FieldError as e:
-                raise BackendError(f"pr2 settings: {e}") from None
+        try:
+            settings = with_overrides(scenario.backend.pr2, options, "backend.pr2")
+        except FieldError as e:
+            raise BackendError(f"pr2 settings: {e}") from None
         self.settings: PR2Settings = settings
         self.scenario = scenario
         self.mapping = PlaneMapping(settings)
@@ -691,7 +689,6 @@ class PR2Backend:
 
     def _move(self, pose: np.ndarray, lift: float) -> PlaneReading:
         """One checked move of the body to ``pose`` held ``lift`` m above the plane."""
-        s = self.settings
         current = self._reading()
         self._check_step(pose, lift, current)
         self._check_alive()

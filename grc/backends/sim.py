@@ -78,7 +78,7 @@ import pymunk.batch
 from grc.backends import Frame
 from grc.backends.sim_config import SimSettings
 from grc.calibration import Calibration
-from grc.config import FieldError, from_mapping, to_mapping
+from grc.config import FieldError, with_overrides
 from grc.errors import BackendError
 from grc.geometry import points_in_polygon, polygon_area, round_corners, sample_polygon, transform_points, wrap_angle
 
@@ -898,12 +898,10 @@ class SimBackend:
     name = "sim"
 
     def __init__(self, scenario, **options):
-        settings = scenario.backend.sim
-        if options:
-            try:
-                settings = from_mapping(SimSettings, {**to_mapping(settings), **options}, "backend.sim")
-            except FieldError as e:
-                raise BackendError(f"sim settings: {e}") from None
+        try:
+            settings = with_overrides(scenario.backend.sim, options, "backend.sim")
+        except FieldError as e:
+            raise BackendError(f"sim settings: {e}") from None
         s = self.settings = settings
         self.scenario = scenario
         world, camera = scenario.real, scenario.camera
