@@ -21,15 +21,19 @@ Definitions (the same text goes into ``index.html``; ``DEFINITIONS``):
 - **lateral offset**: signed distance (m in the logs, mm in figures and tables) of a
   pose's position from the planned path, positive to the left of the direction of
   travel: ``lateral_n = (d_n x (p_n - P_n)) / |d_n|`` with ``P_n`` the planned position
-  and ``d_n = P_n - P_{n-1}``. The executor's ``lateral`` step field (executed pose)
-  is used when logged; otherwise it is computed from ``reached`` (or from ``target``
-  for the corrections figure, which then shows the commanded correction).
+  and ``d_n = P_n - P_{n-1}``. The executor's ``lateral`` and ``commanded_lateral``
+  step fields (executed and commanded pose; direction of travel by central difference)
+  are used when logged; otherwise they are computed from ``reached`` and ``target``.
 - **oscillation** (per passage): the total variation of the lateral offset of the
   executed (reached) pose, ``TV = sum |lateral_n - lateral_{n-1}|`` over consecutive
   states ``n-1, n`` both in the passage, in mm; mean over the executions that
   completed the passage. A run that holds a steady offset scores 0; one that swings
   +-a about the path every state scores about 2a per state. ``path oscillation`` is
   the same over the whole path (complete executions).
+- **commanded oscillation** (per passage): the same total variation for the commanded
+  pose ``Q*_n``: what the controller asked for, without the actuator's error. The
+  executed measure has a floor set by actuator noise (open loop's value); this one is
+  0 for open loop and isolates the controller's own oscillation.
 - **peak penetration**: the run summary's ``peak_penetration``: the deepest point of
   the footprint inside the *undeformed* foam (the reference frame's mask) over the
   execution, shown in mm (logged in metres); else the largest ``truth_peak_penetration_m``
@@ -93,6 +97,9 @@ DEFINITIONS = {
                    "Σ |lateral_n − lateral_{n−1}| over consecutive states both in the passage, mm; mean over the "
                    "executions that completed the passage. 0 for a steady offset; about 2a per state for a "
                    "swing of ±a every state. 'path oscillation' is the same over the whole path.",
+    "commanded oscillation": "the same total variation for the commanded pose Q*_n (what the controller asked "
+                             "for, without the actuator's error): 0 for open loop; it isolates the controller's "
+                             "own oscillation from the actuator-noise floor of the executed measure.",
     "peak penetration": "the deepest point of the footprint inside the undeformed foam (reference frame), "
                         "from the run summary's peak_penetration (logged in m, shown in mm), else the sim's "
                         "truth_peak_penetration_m; mean and max over all executions.",
@@ -631,7 +638,8 @@ def summary_table(steps: "pd.DataFrame", runs: "pd.DataFrame",
         Columns ``controller, kind, lookahead, runs, complete, aborted, mean_cost_mm2,
         min_cost_mm2, max_cost_mm2, ratio_open_loop``, then ``cost_mm2[<passage>]`` per
         passage, ``peak_penetration_mean_mm, peak_penetration_max_mm``,
-        ``oscillation_mm[<passage>]`` per passage, ``oscillation_mm[path]``.
+        ``oscillation_mm[<passage>]`` per passage, ``oscillation_mm[path]``,
+        ``commanded_oscillation_mm[<passage>]`` per passage.
     """
     import pandas as pd
 
@@ -641,6 +649,8 @@ def summary_table(steps: "pd.DataFrame", runs: "pd.DataFrame",
     names = list(dict.fromkeys(per_passage["passage"])) if len(per_passage) else [s[0] for s in all_passages(plans or {}, steps)]
     completed = per_passage[per_passage["completed"].astype(bool)] if len(per_passage) else per_passage
     path_tv = path_oscillation(steps, lateral)
+    commanded = run_passages(steps, plans, lateral_offset(steps, "target", plans))
+    commanded = commanded[commanded["completed"].astype(bool)] if len(commanded) else commanded
     peak_steps = (pd.to_numeric(steps["truth_peak_penetration_m"], errors="coerce").groupby(steps["file"]).max()
                   if "truth_peak_penetration_m" in steps and len(steps) else pd.Series(dtype=float))
     rows = []
@@ -669,6 +679,10 @@ def summary_table(steps: "pd.DataFrame", runs: "pd.DataFrame",
         for p in names:
             row[f"oscillation_mm[{p}]"] = _mean(done.loc[done["passage"] == p, "oscillation_mm"]) if len(done) else np.nan
         row["oscillation_mm[path]"] = _mean(complete["file"].map(path_tv).dropna())
+        asked = commanded[commanded["controller"] == name] if len(commanded) else commanded
+        for p in names:
+            row[f"commanded_oscillation_mm[{p}]"] = (_mean(asked.loc[asked["passage"] == p, "oscillation_mm"])
+                                                     if len(asked) else np.nan)
         rows.append(row)
     table = pd.DataFrame(rows)
     if not len(table):
@@ -735,7 +749,8 @@ def _bracket_header(col: str) -> str:
     stat, _, rest = col.partition("[")
     if not rest.endswith("]"):
         return col
-    label = {"cost_mm2": "cost (mm²)", "oscillation_mm": "oscillation (mm)"}.get(stat, stat)
+    label = {"cost_mm2": "cost (mm²)", "oscillation_mm": "oscillation (mm)",
+             "commanded_oscillation_mm": "commanded oscillation (mm)"}.get(stat, stat)
     return f"{rest[:-1]} {label}"
 
 

@@ -194,6 +194,18 @@ def test_oscillation_is_total_variation_within_each_passage():
     assert table.at["s", "oscillation_mm[p1]"] == 0.0  # a steady offset does not oscillate
 
 
+def test_commanded_oscillation_uses_the_commanded_pose():
+    # Executed offsets swing (actuator noise); the commanded ones hold still, then step once.
+    lat = {("z", 0): [0, 2, -2, 2, -2, 2]}
+    steps, runs = frames_for({k: [1.0] * 6 for k in lat}, lateral_mm=lat)
+    steps["target_x"], steps["target_y"] = steps["planned_x"], 0.0
+    steps["commanded_lateral"] = np.array([0, 0, 0, 1, 1, 4]) / 1e3
+    table = report.summary_table(steps, runs, plans_for("z")).set_index("controller")
+    assert table.at["z", "oscillation_mm[p1]"] == pytest.approx(4.0)
+    assert table.at["z", "commanded_oscillation_mm[p1]"] == pytest.approx(0.0)  # states 2, 3
+    assert table.at["z", "commanded_oscillation_mm[p2]"] == pytest.approx(3.0)  # states 5, 6
+
+
 def test_lateral_sign_and_logged_column_wins():
     steps, _ = frames_for({("c", 0): [1.0] * 4}, lateral_mm={("c", 0): [1.0, -2.0, 0.5, 0.0]})
     lat = report.lateral_offset(steps, "reached", plans_for("c"))  # travel +x: left is +y
