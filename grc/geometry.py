@@ -101,15 +101,6 @@ def rect_polygon(x0: float, y0: float, width: float, height: float) -> np.ndarra
     )
 
 
-def cell_centres(shape: tuple[int, int], cell: float) -> np.ndarray:
-    """World coordinates of every cell centre of a grid, shape ``(ny, nx, 2)``."""
-    ny, nx = shape
-    xs = (np.arange(nx) + 0.5) * cell
-    ys = (np.arange(ny) + 0.5) * cell
-    gx, gy = np.meshgrid(xs, ys)
-    return np.stack([gx, gy], axis=-1)
-
-
 def coverage(polygon, shape: tuple[int, int], cell: float, origin=(0.0, 0.0), samples: int = 8) -> np.ndarray:
     """Fraction of each grid cell covered by a polygon, in ``[0, 1]``, shape ``shape``.
 
