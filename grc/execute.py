@@ -152,22 +152,22 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
         status, reason = "aborted", str(e)
     except (ValueError, FloatingPointError, ArithmeticError) as e:
         status, reason = "aborted", f"{type(e).__name__}: {e}"
-    summary = {
-        "status": status,
-        "reason": reason,
-        "total_cost": cumulative,
-        "steps": steps,
-        "planned_states": n_states,
-        "wall_s": time.perf_counter() - wall0,
-        "peak_penetration": peak,
-        "oscillation": total_variation(np.asarray(laterals)),
-        "timing": dict(timings.seconds),
-        "seed": seed,
-        "run": run,
-    }
+    summary = _summary(status, reason, n_states, seed, run, total_cost=cumulative, steps=steps,
+                       wall_s=time.perf_counter() - wall0, peak_penetration=peak,
+                       oscillation=total_variation(np.asarray(laterals)), timing=dict(timings.seconds))
     if writer is not None:
         writer.summary(summary)
     return summary
+
+
+def _summary(status: str, reason: str, planned_states: int, seed: int, run: int, *, total_cost: float = 0.0,
+             steps: int = 0, wall_s: float = 0.0, peak_penetration: float = 0.0, oscillation: float = 0.0,
+             timing: dict[str, float] | None = None) -> dict[str, Any]:
+    """The ``/grc/summary`` message (contract keys first)."""
+    return {"status": status, "reason": reason, "total_cost": total_cost, "steps": steps,
+            "planned_states": planned_states, "wall_s": wall_s, "peak_penetration": peak_penetration,
+            "oscillation": oscillation, "timing": timing if timing is not None else dict.fromkeys(TIMERS, 0.0),
+            "seed": seed, "run": run}
 
 
 def _gradients(view, samples, query, settings, metric) -> np.ndarray:
@@ -265,9 +265,7 @@ def execute_logged(scenario: Scenario, plan: Plan, task, options) -> dict[str, A
     with RunWriter(task.path) as writer:
         writer.meta(_meta(scenario, spec, options.backend, task.seed, task.run))
         if backend is None:
-            summary = {"status": "aborted", "reason": f"backend: {error}", "total_cost": 0.0, "steps": 0,
-                       "planned_states": len(plan.states) - 1, "wall_s": 0.0, "peak_penetration": 0.0,
-                       "oscillation": 0.0, "seed": task.seed, "run": task.run}
+            summary = _summary("aborted", f"backend: {error}", len(plan.states) - 1, task.seed, task.run)
             writer.summary(summary)
             return summary
         try:
