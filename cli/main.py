@@ -308,7 +308,7 @@ def serve_sim(scenario_file: str, host: str, port: int) -> None:
         click.echo("stopped", err=True)
 
 
-from cli.report_cmds import check, report  # noqa: E402  (thin click commands; heavy imports inside)
+from grc.cli.report_cmds import check, report  # noqa: E402  (thin click commands; heavy imports inside)
 
 main.add_command(report)
 main.add_command(check)

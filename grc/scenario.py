@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -373,12 +374,15 @@ def _check_pose(label: str, pose: np.ndarray, footprint: np.ndarray, world: Worl
 
 # --- Finding scenarios. ---
 
-REPO_SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+def shipped_dir() -> Path:
+    """The scenarios shipped with grc: package data ``grc.scenarios`` (the repository's
+    top-level scenarios/ folder, installed inside the package)."""
+    return Path(str(resources.files("grc.scenarios")))
 
 
 def scenario_dirs() -> list[Path]:
     """Where scenario names are looked up: ./scenarios, then the ones shipped with grc."""
-    dirs = [Path.cwd() / "scenarios", REPO_SCENARIOS]
+    dirs = [Path.cwd() / "scenarios", shipped_dir()]
     return [d for i, d in enumerate(dirs) if d.is_dir() and d.resolve() not in {x.resolve() for x in dirs[:i]}]
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
+from grc.cli.main import main
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = str(ROOT / "scenarios" / "quick.yaml")
@@ -19,7 +19,7 @@ def invoke(*args):
 
 
 def test_help_is_fast_and_light():
-    code = ("import sys, cli.main; heavy = {'pymunk', 'cv2', 'matplotlib', 'pandas', 'numba', 'mcap'} & set(sys.modules);"
+    code = ("import sys, grc.cli.main; heavy = {'pymunk', 'cv2', 'matplotlib', 'pandas', 'numba', 'mcap'} & set(sys.modules);"
             "print(sorted(heavy))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"

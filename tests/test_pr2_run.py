@@ -10,7 +10,7 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from cli.main import main
+from grc.cli.main import main
 from grc import logs
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,7 +29,7 @@ def pr2_scenario(tmp_path):
     data["backend"] = {"name": "sim", "pr2": {"port": port, "reset_service": "/grc_sim/reset", "connection_timeout": 20.0}}
     path = tmp_path / "quick.yaml"
     path.write_text(yaml.safe_dump(data))
-    server = subprocess.Popen([sys.executable, "-m", "cli.main", "serve-sim", str(path), "--port", str(port)],
+    server = subprocess.Popen([sys.executable, "-m", "grc", "serve-sim", str(path), "--port", str(port)],
                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:

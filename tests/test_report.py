@@ -126,8 +126,8 @@ def experiment(tmp_path_factory) -> Path:
 
 def cli():
     """The report/check commands on a group that maps GrcError to exit codes like ``grc``."""
-    from cli.main import GrcGroup
-    from cli.report_cmds import check, report as report_cmd
+    from grc.cli.main import GrcGroup
+    from grc.cli.report_cmds import check, report as report_cmd
 
     return GrcGroup(commands={"report": report_cmd, "check": check})
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from cli.main import main
+from grc.cli.main import main
 from grc import experiment, logs, scenario
 from grc.channels import GRC_TOPICS
 
@@ -189,7 +189,7 @@ def test_failing_execution_is_logged_aborted_and_others_go_on(tmp_path, monkeypa
 
 def test_sigkill_leaves_complete_logs_readable_and_resume_finishes(tmp_path):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "cli.main", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1",
+    cmd = [sys.executable, "-m", "grc", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1",
            "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 120
@@ -257,7 +257,7 @@ def test_every_logged_message_validates_against_its_schema(quick_logs):
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path, workers):
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "cli.main", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", workers,
+    cmd = [sys.executable, "-m", "grc", "run", QUICK, "--out", str(out), "--runs", "3", "--workers", workers,
            "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
