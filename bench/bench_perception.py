@@ -19,10 +19,10 @@ import time
 import cv2
 import numpy as np
 
-from grc.calibration import Calibration
-from grc.control import ControllerSpec, initial_state, step
-from grc.geometry import points_in_polygon, transform_points
-from grc.perception import (
+from grc.core.frame import Calibration
+from grc.core.control import ControllerSpec, initial_state, step
+from grc.core.geometry import points_in_polygon, transform_points
+from grc.core.perception import (
     PerceptionSettings,
     calibrate,
     config_gradient,

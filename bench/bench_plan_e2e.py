@@ -2,7 +2,7 @@
 
     python bench/bench_plan_e2e.py
 
-Times ``grc.plans.plan_scenario`` on scenarios/paper.yaml (84 x 116 cells of 5 mm, 16
+Times ``grc.plan.plan_scenario`` on scenarios/paper.yaml (84 x 116 cells of 5 mm, 16
 headings) and on the same environment at 2.5 mm cells and 32 headings, next to a plain
 heapq A* searching the same cost volume (bench_planner.heapq_astar). Median of repeats;
 warm-up first so numba's compilation is excluded and the footprint kernels are cached
@@ -21,8 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_planner import heapq_astar  # noqa: E402
 
+from grc.backends import load_scenario, scenario_from_data
 from grc import cost, scenario  # noqa: E402
-from grc.plans import lattice_endpoints, model_cost_volume, plan_scenario  # noqa: E402
+from grc.plan import lattice_endpoints, model_cost_volume, plan_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,7 +32,7 @@ def finer(s: scenario.Scenario) -> scenario.Scenario:
     data = dict(s.resolved)
     data["map"] = {**data["map"], "cell": data["map"]["cell"] / 2}
     data["planner"] = {**data["planner"], "headings": 2 * data["planner"]["headings"]}
-    return scenario.from_data(data, "paper (2x finer)")
+    return scenario_from_data(data, "paper (2x finer)")
 
 
 def median_ms(fn, reps: int) -> float:
@@ -44,7 +45,7 @@ def median_ms(fn, reps: int) -> float:
 
 
 def main() -> None:
-    paper = scenario.load(ROOT / "scenarios" / "paper.yaml")
+    paper = load_scenario(ROOT / "scenarios" / "paper.yaml")
     for label, s, reps in (("paper", paper, 15), ("paper 2x finer", finer(paper), 5)):
         plan_scenario(s)  # warm-up: numba cache, page faults
         volume = model_cost_volume(s)

@@ -6,7 +6,7 @@ cold-compile measurement), or with pytest-benchmark
 
 The environment is paper-like: a 0.42 x 0.58 m map at 5 mm, three rows of foam blocks
 (half-open cell rectangles, all 16 cells high), the L-shaped robot, start (42, 5, 0) and
-goal (42, 104, 0). The cost volume comes from ``grc.cost.cost_volume``; if that module
+goal (42, 104, 0). The cost volume comes from ``grc.core.cost.cost_volume``; if that module
 is missing it is computed here with ``scipy.signal.fftconvolve``.
 """
 
@@ -23,7 +23,7 @@ import time
 
 import numpy as np
 
-from grc.planner import _moves, plan_lattice, pareto_sweep
+from grc.core.planner import _moves, plan_lattice, pareto_sweep
 
 CELL = 0.005
 WIDTH, HEIGHT = 0.42, 0.58
@@ -47,9 +47,9 @@ WEIGHTS = (0.0, 0.25, 0.5, 0.75, 0.95, 1.0)
 def paper_volume(refine: int = 1, headings: int = 16) -> tuple[np.ndarray, str]:
     """Cost volume ``(K, ny, nx)`` of the paper-like map at ``CELL / refine``."""
     try:
-        from grc.cost import cost_volume
-        from grc.geometry import rect_polygon
-        from grc.world import Block, Material, World
+        from grc.core.cost import cost_volume
+        from grc.core.geometry import rect_polygon
+        from grc.core.world import Block, Material, World
     except ImportError:
         return _fft_volume(refine, headings), "bench fftconvolve"
     blocks = tuple(
@@ -57,7 +57,7 @@ def paper_volume(refine: int = 1, headings: int = 16) -> tuple[np.ndarray, str]:
         for i, (x0, y0, w, h) in enumerate(BLOCKS)
     )
     world = World(WIDTH, HEIGHT, CELL / refine, blocks, {"foam": Material()})
-    return np.asarray(cost_volume(world, FOOTPRINT, headings).cost), "grc.cost.cost_volume"
+    return np.asarray(cost_volume(world, FOOTPRINT, headings).cost), "grc.core.cost.cost_volume"
 
 
 def _fft_volume(refine: int, headings: int, sub: int = 5) -> np.ndarray:
@@ -165,7 +165,7 @@ def cold_compile_seconds() -> tuple[float, float]:
     code = (
         "import time, numpy as np\n"
         "t = time.perf_counter(); import numba; t_imp = time.perf_counter() - t\n"
-        "from grc.planner import plan_lattice\n"
+        "from grc.core.planner import plan_lattice\n"
         "c = np.zeros((4, 5, 5)); t = time.perf_counter(); plan_lattice(c, (0, 0, 0), (4, 4, 0), 0.5)\n"
         "print(t_imp, time.perf_counter() - t)\n"
     )

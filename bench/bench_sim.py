@@ -27,15 +27,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from grc.backends.sim import SimBackend  # noqa: E402
-from grc.errors import BackendError  # noqa: E402
-from grc.scenario import load  # noqa: E402
+from grc.backends.sim.backend import SimBackend  # noqa: E402
+from grc.core.errors import BackendError  # noqa: E402
+from grc.backends import load_scenario as load  # noqa: E402
 
 
 def planned_states(scenario) -> np.ndarray:
     """The planner's path for the paper scenario, or a fixed path through its rows."""
     try:
-        from grc.plans import plan_scenario
+        from grc.plan import plan_scenario
 
         return np.asarray(plan_scenario(scenario).states, dtype=float)
     except Exception as e:  # noqa: BLE001 - the bench must run while the planner changes

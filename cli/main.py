@@ -15,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from grc.errors import GrcError
+from grc.core.errors import GrcError
 
 
 class GrcGroup(click.Group):
@@ -42,9 +42,10 @@ def main(ctx: click.Context, debug: bool) -> None:
 
 
 def load_scenario(path: str):
-    from grc import scenario
+    """The scenario named or at ``path`` (``paper`` finds a shipped one), validated."""
+    from grc import backends, scenario
 
-    return scenario.load(scenario.resolve_path(path))
+    return backends.load_scenario(scenario.resolve_path(path))
 
 
 def write_json(path: Path, data) -> None:
@@ -69,7 +70,7 @@ def scenarios_list() -> None:
 
     for path in scenario.available():
         try:
-            s = scenario.load(path)
+            s = load_scenario(path)
             click.echo(f"{path.stem:<16} {path}  {s.resolved.get('description', '').strip()[:70]}")
         except GrcError as e:
             click.echo(f"{path.stem:<16} {path}  INVALID: {e}")
@@ -89,12 +90,10 @@ def scenarios_show(file: str) -> None:
 @click.argument("files", nargs=-1, required=True)
 def scenarios_validate(files: tuple[str, ...]) -> None:
     """Validate scenario files; exit 2 if any is invalid."""
-    from grc import scenario
-
     bad = 0
     for f in files:
         try:
-            s = scenario.load(f)
+            s = load_scenario(f)
             click.echo(f"ok      {f}  ({s.name}: {len(s.model.blocks)} blocks, {len(s.controllers)} controllers)")
         except GrcError as e:
             bad += 1
@@ -106,9 +105,9 @@ def scenarios_validate(files: tuple[str, ...]) -> None:
 @scenarios.command("schema")
 def scenarios_schema() -> None:
     """Print the JSON Schema of scenario files (for editor autocompletion)."""
-    from grc import scenario
+    from grc.backends import scenario_schema
 
-    click.echo(json.dumps(scenario.json_schema(), indent=1))
+    click.echo(json.dumps(scenario_schema(), indent=1))
 
 
 # ---------------------------------------------------------------- plan
@@ -122,7 +121,7 @@ def scenarios_schema() -> None:
 @click.option("-w", "weight", type=click.FloatRange(0, 1), help="Pareto weight (default: the scenario's).")
 def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None) -> None:
     """Plan SCENARIO on its model with lattice A* and print a summary."""
-    from grc import plans
+    from grc import plan as plans
 
     ws = None
     if pareto is not None:
@@ -139,7 +138,7 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
         if out:
             write_json(out, [p.to_json() for p in front])
         if png:
-            from grc import figures
+            from grc.report import figures
 
             figures.pareto_figure(s, front, png)
         return
@@ -155,7 +154,7 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
     if out:
         write_json(out, p.to_json())
     if png:
-        from grc import figures
+        from grc.report import figures
 
         figures.plan_figure(s, p, png)
 
@@ -209,7 +208,7 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
     With no SCENARIO, runs the paper's experiment (scenarios/paper.yaml) into logs/paper/.
     A rerun of the same experiment resumes: complete logs are kept, missing ones are run.
     """
-    from grc import experiment
+    from grc.run import experiment
 
     s = load_scenario(scenario_file)
     controllers = s.controllers
@@ -229,7 +228,7 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
     click.echo(f"{s.name}: {len(tasks)} executions ({len(controllers)} controllers x {len(tasks) // len(controllers)}), "
                f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)
     failures: list[str] = []
-    from grc import stop
+    from grc.run import stop
 
     with contextlib.ExitStack() as stack:
         stack.enter_context(stop.on_sigint())
@@ -298,7 +297,7 @@ def logs_recover(run_file: str, out: str | None) -> None:
 @click.option("--port", type=click.IntRange(0, 65535), default=9090, show_default=True)
 def serve_sim(scenario_file: str, host: str, port: int) -> None:
     """Serve a simulated PR2 (rosbridge v2 protocol) backed by the sim backend of SCENARIO."""
-    from grc import simpr2
+    from grc.backends.pr2 import simulator as simpr2
 
     s = load_scenario(scenario_file)
     click.echo(f"simulated PR2 for {s.name} on ws://{host}:{port} (Ctrl-C to stop)", err=True)

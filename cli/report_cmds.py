@@ -1,4 +1,4 @@
-"""``grc report`` and ``grc check``: parse, call grc.report / grc.check, print.
+"""``grc report`` and ``grc check``: parse, call grc.report / grc.report.baseline, print.
 
 Registered on the ``grc`` group with ``main.add_command(report)`` and
 ``main.add_command(check)``; grc's errors (``GrcError``) are mapped to their exit
@@ -61,7 +61,7 @@ def check(logdir: Path, baseline_file: Path, rtol: float | None, atol: float | N
     each passage's mean cost (within ATOL + RTOL x |baseline|). Up is a regression, down
     an improvement; both fail, so an improvement is recorded on purpose with --update.
     """
-    from grc import check as grc_check
+    from grc.report import baseline as grc_check
 
     rtol = grc_check.DEFAULT_RTOL if rtol is None else rtol
     atol = grc_check.DEFAULT_ATOL_MM2 if atol is None else atol

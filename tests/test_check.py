@@ -9,7 +9,7 @@ import pytest
 from click.testing import CliRunner
 from test_report import CONTROLLERS, write_experiment, cli
 
-from grc import check
+from grc.report import baseline as check
 
 
 @pytest.fixture(scope="module")

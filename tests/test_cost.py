@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from grc.cost import cost_volume, footprint_kernels, state_cost
-from grc.geometry import polygon_area, rect_polygon, transform_points
+from grc.core.cost import cost_volume, footprint_kernels, state_cost
+from grc.core.geometry import polygon_area, rect_polygon, transform_points
 from grc.scenario import PAPER_FOOTPRINT
-from grc.world import Block, Material, World, rasterize
+from grc.core.world import Block, Material, World, rasterize
 
 FOOTPRINT = np.array(PAPER_FOOTPRINT)
 

@@ -1,7 +1,7 @@
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from grc.geometry import (
+from grc.core.geometry import (
     coverage, footprint_jacobian, points_in_polygon, polygon_area, rect_polygon, round_corners,
     sample_polygon, transform_points, wrap_angle,
 )

@@ -18,9 +18,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
-from grc import channels as ch
+from grc.logs import channels as ch
 from grc import logs
-from grc.errors import LogError
+from grc.core.errors import LogError
 
 START_NS = 1_700_000_000_000_000_000
 SCENARIO = {"name": "quick", "world": {"width": 0.6, "height": 0.4}}

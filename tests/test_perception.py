@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings as hsettings, strategies as st
 
-from grc.backends import Frame
-from grc.calibration import Calibration
-from grc.config import FieldError, from_mapping
-from grc.geometry import footprint_jacobian, points_in_polygon, rect_polygon, transform_points
-from grc.perception import (
+from grc.core.frame import Frame
+from grc.core.frame import Calibration
+from grc.core.settings import FieldError, from_mapping
+from grc.core.geometry import footprint_jacobian, points_in_polygon, rect_polygon, transform_points
+from grc.core.perception import (
     PerceptionError,
     PerceptionSettings,
     calibrate,

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from grc import perturb
-from grc.geometry import polygon_area, rect_polygon
-from grc.world import Block, Material, World
+from grc.core import perturb
+from grc.core.geometry import polygon_area, rect_polygon
+from grc.core.world import Block, Material, World
 
 
 def row() -> World:

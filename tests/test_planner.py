@@ -14,8 +14,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.sparse.csgraph import dijkstra
 
-from grc.errors import PlanningError
-from grc.planner import LatticePath, lattice_distance, pareto_sweep, plan_lattice
+from grc.backends import load_scenario
+from grc.core.errors import PlanningError
+from grc.core.planner import LatticePath, lattice_distance, pareto_sweep, plan_lattice
 
 SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -300,7 +301,7 @@ def test_bad_input_raises(cost, kwargs, match):
 
 
 def test_import_does_not_load_numba():
-    code = "import sys, grc.planner; assert 'numba' not in sys.modules, 'numba imported eagerly'"
+    code = "import sys, grc.core.planner; assert 'numba' not in sys.modules, 'numba imported eagerly'"
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
@@ -356,9 +357,9 @@ def test_paper_scenario_plan_is_the_optimum():
     """`grc plan scenarios/paper.yaml` returns the optimum of the full 159k-state lattice."""
     from pathlib import Path
 
-    from grc import plans, scenario
+    from grc import plan as plans
 
-    s = scenario.load(Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml")
+    s = load_scenario(Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml")
     plan = plans.plan_scenario(s)
     volume = plans.model_cost_volume(s)
     start, goal = plans.lattice_endpoints(s, volume)

@@ -1,6 +1,6 @@
 """The PR2 backend against the simulated PR2, over rosbridge v2 on loopback.
 
-Most tests put a small kinematic fake (below) behind ``grc.simpr2`` so they run in a
+Most tests put a small kinematic fake (below) behind ``grc.backends.pr2.simulator`` so they run in a
 fraction of a second; one drives the quick scenario's sim through the same path. Every
 network wait is bounded; each test asserts how long its failure took to surface.
 """
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings as hyp_settings, strategies as st
 
-from grc.backends import Frame
-from grc.backends.pr2 import TFBuffer, decode_image, header, pose_matrix, stamp_seconds
-from grc.backends.pr2_config import (
+from grc.core.frame import Frame
+from grc.backends.pr2.backend import TFBuffer, decode_image, header, pose_matrix, stamp_seconds
+from grc.backends.pr2.settings import (
     PlaneMapping,
     PR2Settings,
     matrix_to_quat,
@@ -27,15 +27,16 @@ from grc.backends.pr2_config import (
     quat_to_matrix,
     transform,
 )
-from grc.calibration import Calibration
-from grc.config import FieldError, from_mapping
-from grc.errors import BackendError
+from grc.core.frame import Calibration
+from grc.core.settings import FieldError, from_mapping
+from grc.backends import load_scenario
+from grc.core.errors import BackendError
 
 pytest.importorskip("roslibpy")
 pytest.importorskip("websockets")
 
-from grc.backends.pr2 import PR2Backend  # noqa: E402
-from grc.simpr2 import RESET_SERVICE, running_server  # noqa: E402
+from grc.backends.pr2.backend import PR2Backend  # noqa: E402
+from grc.backends.pr2.simulator import RESET_SERVICE, running_server  # noqa: E402
 
 START = np.array([0.12, 0.025, 0.0])
 MAP = (0.24, 0.26)
@@ -86,7 +87,7 @@ def stand_in(settings: PR2Settings):
     """What PR2Backend reads from a Scenario, without building worlds."""
     return types.SimpleNamespace(
         name="fake", start=START.copy(), real=types.SimpleNamespace(width=MAP[0], height=MAP[1]),
-        camera=types.SimpleNamespace(px_per_mm=1.0), backend=types.SimpleNamespace(pr2=settings),
+        camera=types.SimpleNamespace(px_per_mm=1.0), backend=types.SimpleNamespace(of={"pr2": settings}.__getitem__),
     )
 
 
@@ -483,9 +484,9 @@ def test_server_answers_raw_protocol(server):
 
 def test_pr2_over_the_simulated_pr2_matches_the_sim():
     from grc import scenario as scenarios
-    from grc.backends.sim import SimBackend
+    from grc.backends.sim.backend import SimBackend
 
-    quick = scenarios.load(scenarios.resolve_path("quick"))
+    quick = load_scenario(scenarios.resolve_path("quick"))
     seed = 7
     poses = [quick.start + [0.0, 0.005 * k, 0.02 * k] for k in range(1, 6)]
     direct = SimBackend(quick)
@@ -528,8 +529,9 @@ def test_serve_runs_until_interrupted():
     code = (
         "import sys\n"
         "from grc import scenario\n"
-        "from grc.simpr2 import serve\n"
-        "serve(scenario.load(scenario.resolve_path('quick')), port=0, frame_rate=5.0,\n"
+        "from grc.backends import load_scenario\n"
+        "from grc.backends.pr2.simulator import serve\n"
+        "serve(load_scenario(scenario.resolve_path('quick')), port=0, frame_rate=5.0,\n"
         "      ready=lambda port: print('READY', port, flush=True))\n"
         "print('DONE', flush=True)\n"
     )
@@ -544,7 +546,7 @@ def test_serve_runs_until_interrupted():
         assert line.startswith("READY"), proc.stderr.read() if proc.poll() is not None else line
         from grc import scenario as scenarios
 
-        quick = scenarios.load(scenarios.resolve_path("quick"))
+        quick = load_scenario(scenarios.resolve_path("quick"))
         with PR2Backend(quick, port=int(line.split()[1]), **FAST) as b:
             assert b.move_to(quick.start + [0.0, 0.004, 0.0])[1] == pytest.approx(quick.start[1] + 0.004, abs=0.003)
         proc.send_signal(signal.SIGINT)

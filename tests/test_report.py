@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 from click.testing import CliRunner
 
+from grc.backends import scenario_from_data
 from grc import logs, report
-from grc import scenario as grc_scenario
 
 #: A small scenario of our own (not scenarios/quick.yaml, which may change under us).
 SCENARIO = {
@@ -73,7 +73,7 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
     ``abort``: {controller: (run, last_state)} runs that stop early (status aborted).
     ``scale``: {controller: factor} multiplies that controller's costs.
     """
-    s = grc_scenario.from_data(SCENARIO)
+    s = scenario_from_data(SCENARIO)
     resolved = dict(s.resolved, name=name)
     controllers = controllers or list(CONTROLLERS)
     start, goal = s.start, s.goal
@@ -256,7 +256,7 @@ def test_colors_fixed_by_role_and_distinct():
 
 
 def test_statistics_do_not_import_matplotlib_or_click():
-    code = ("import sys, grc.report as r, grc.check; import pandas as pd; "
+    code = ("import sys, grc.report as r, grc.report.baseline; import pandas as pd; "
             "r.summary_table(pd.DataFrame(columns=['controller','file','n','cost']), "
             "pd.DataFrame(columns=['controller','kind','lookahead','status','total_cost','file'])); "
             "bad = [m for m in ('matplotlib', 'click') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
@@ -294,7 +294,7 @@ def test_frames_matched_to_passage_states(experiment):
     exp = report.load(experiment)
     frames = report.passage_frames(exp, report.all_passages(exp))
     image, caption = frames[("open-loop", "passage 1")]
-    s = grc_scenario.from_data(exp.scenario_data)
+    s = scenario_from_data(exp.scenario_data)
     assert image.shape == (round(s.real.height * 1e3), round(s.real.width * 1e3), 3)
     assert caption == "run 0, state 15"
 

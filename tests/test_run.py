@@ -12,9 +12,12 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
+from grc.backends import load_scenario
+from grc.backends.sim.settings import SimSettings
 from grc.cli.main import main
-from grc import experiment, logs, scenario
-from grc.channels import GRC_TOPICS
+from grc import logs
+from grc.run import experiment
+from grc.logs.channels import GRC_TOPICS
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = str(ROOT / "scenarios" / "quick.yaml")
@@ -55,7 +58,7 @@ def test_logs_hold_the_contract(quick_logs):
     run = logs.read_run(path)
     assert run.meta["controller"]["name"] == "grc-one-step"
     assert run.meta["controller"]["lookahead"] == 1 and run.meta["controller"]["metric"][2] > 0
-    assert run.meta["scenario_sha256"] == scenario.load(QUICK).sha256
+    assert run.meta["scenario_sha256"] == load_scenario(QUICK).sha256
     n_states = len(run.plan["states"]) - 1
     assert run.summary["status"] in ("complete", "aborted")
     assert [s["n"] for s in run.steps] == list(range(1, run.summary["steps"] + 1))
@@ -150,7 +153,7 @@ class Exploding:
     name = "exploding"
 
     def __init__(self, scenario, **options):
-        from grc.backends.sim import SimBackend
+        from grc.backends.sim.backend import SimBackend
 
         self.inner = SimBackend(scenario)
         self.calibration = self.inner.calibration
@@ -163,7 +166,7 @@ class Exploding:
         return self.inner.capture()
 
     def move_to(self, pose):
-        from grc.errors import BackendError
+        from grc.core.errors import BackendError
 
         self.moves += 1
         if self.moves == 3:
@@ -177,8 +180,8 @@ class Exploding:
 def test_failing_execution_is_logged_aborted_and_others_go_on(tmp_path, monkeypatch):
     from grc import backends
 
-    monkeypatch.setitem(backends.REGISTRY, "exploding", f"{__name__}:Exploding")
-    s = scenario.load(QUICK)
+    monkeypatch.setitem(backends.REGISTRY, "exploding", backends.Registration(f"{__name__}:Exploding", SimSettings))
+    s = load_scenario(QUICK)
     exp_dir, tasks = experiment.prepare(s, tmp_path, s.controllers[:2], 1, None)
     outcome = experiment.run_experiment(s, exp_dir, tasks, experiment.Options(backend="exploding", camera_every=0),
                                         base_seed=s.seed)
@@ -213,7 +216,7 @@ def test_sigkill_leaves_complete_logs_readable_and_resume_finishes(tmp_path):
 def test_dask_executor_gives_identical_runs(tmp_path, quick_logs):
     pytest.importorskip("distributed")
     out, _ = quick_logs
-    s = scenario.load(QUICK)
+    s = load_scenario(QUICK)
     open_loop = tuple(c for c in s.controllers if c.name == "open-loop")
     exp_dir, tasks = experiment.prepare(s, tmp_path, open_loop, 2, None)
     pool = experiment.make_executor("dask", 2)
@@ -240,7 +243,7 @@ def test_execution_timeout_aborts_with_reason(tmp_path):
 
 def test_every_logged_message_validates_against_its_schema(quick_logs):
     pytest.importorskip("jsonschema")
-    from grc.channels import CHANNELS
+    from grc.logs.channels import CHANNELS
 
     out, _ = quick_logs
     path = out / "quick" / "grc-one-step" / "run-001.mcap"

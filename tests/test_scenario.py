@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 import yaml
 
-from grc import scenario
-from grc.errors import ScenarioError
+from grc.core import perturb
+from grc.backends import load_scenario, scenario_from_data, scenario_schema
+from grc.core.errors import ScenarioError
 
 ROOT = Path(__file__).resolve().parent.parent
 SHIPPED = sorted((ROOT / "scenarios").glob("*.yaml"))
@@ -13,14 +14,14 @@ SHIPPED = sorted((ROOT / "scenarios").glob("*.yaml"))
 
 @pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.name)
 def test_every_shipped_scenario_validates(path):
-    s = scenario.load(path)
+    s = load_scenario(path)
     assert s.name == path.stem
     assert len(s.controllers) >= 1 and s.runs >= 1
-    assert len(scenario.perturb.moved_blocks(s.model, s.real)) >= 1
+    assert len(perturb.moved_blocks(s.model, s.real)) >= 1
 
 
 def test_paper_scenario_facts():
-    s = scenario.load(ROOT / "scenarios" / "paper.yaml")
+    s = load_scenario(ROOT / "scenarios" / "paper.yaml")
     assert s.model.shape == (116, 84)
     assert len(s.model.blocks) == 8
     assert np.allclose(s.start, [0.21, 0.02, 0]) and np.allclose(s.goal, [0.21, 0.52, 0])
@@ -29,8 +30,8 @@ def test_paper_scenario_facts():
 
 
 def test_resolved_scenario_round_trips_and_hash_is_stable():
-    s = scenario.load(ROOT / "scenarios" / "quick.yaml")
-    again = scenario.from_data(yaml.safe_load(yaml.safe_dump(s.resolved)), "again")
+    s = load_scenario(ROOT / "scenarios" / "quick.yaml")
+    again = scenario_from_data(yaml.safe_load(yaml.safe_dump(s.resolved)), "again")
     assert again.sha256 == s.sha256
     assert np.allclose(again.real.blocks[0].polygon, s.real.blocks[0].polygon)
 
@@ -47,7 +48,7 @@ def minimal() -> dict:
 
 
 def test_minimal_scenario_gets_defaults():
-    s = scenario.from_data(minimal())
+    s = scenario_from_data(minimal())
     assert s.runs == 10 and s.planner.headings == 16 and s.backend.name == "sim"
     assert s.resolved["camera"]["px_per_mm"] == 1.0
 
@@ -93,7 +94,7 @@ BAD = [
 @pytest.mark.parametrize("path,value,field,message", BAD, ids=[b[2] + ":" + b[3] for b in BAD])
 def test_bad_values_name_the_field(path, value, field, message):
     with pytest.raises(ScenarioError) as e:
-        scenario.from_data(edit(path, value), "bad.yaml")
+        scenario_from_data(edit(path, value), "bad.yaml")
     assert e.value.field.startswith(field)
     assert message in e.value.problem
     assert str(e.value).startswith("bad.yaml: ")
@@ -115,18 +116,18 @@ def test_hostile_files_are_refused(tmp_path, name):
     p = tmp_path / name
     p.write_bytes(HOSTILE[name])
     with pytest.raises(ScenarioError) as e:
-        scenario.load(p)
+        load_scenario(p)
     assert str(p) in str(e.value)
 
 
 def test_missing_file_is_a_scenario_error(tmp_path):
     with pytest.raises(ScenarioError, match="cannot read"):
-        scenario.load(tmp_path / "nope.yaml")
+        load_scenario(tmp_path / "nope.yaml")
 
 
 def test_json_schema_accepts_shipped_scenarios():
     jsonschema = pytest.importorskip("jsonschema")
-    schema = scenario.json_schema()
+    schema = scenario_schema()
     for path in SHIPPED:
         jsonschema.validate(yaml.safe_load(path.read_text()), schema)
     with pytest.raises(jsonschema.ValidationError):

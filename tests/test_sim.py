@@ -11,16 +11,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from grc.backends import Frame, make_backend
+from grc.backends import make_backend
+from grc.core.frame import Frame
 from grc.backends.check import check_backend
-from grc.backends.sim import SimBackend, _clip, build_lattice, convex_pieces
-from grc.backends.sim_config import SimSettings, stable_dt
-from grc.calibration import Calibration
-from grc.config import FieldError, from_mapping
-from grc.errors import BackendError
-from grc.geometry import points_in_polygon, polygon_area, rect_polygon
-from grc.scenario import BackendSpec, CameraSpec, Robot, load
-from grc.world import Block, Material, World
+from grc.backends.sim.backend import SimBackend, _clip, build_lattice, convex_pieces
+from grc.backends.sim.settings import SimSettings, stable_dt
+from grc.core.frame import Calibration
+from grc.core.settings import FieldError, from_mapping
+from grc.core.errors import BackendError
+from grc.core.geometry import points_in_polygon, polygon_area, rect_polygon
+from grc.backends import load_scenario as load
+from grc.scenario import BackendSpec, CameraSpec, Robot
+from grc.core.world import Block, Material, World
 
 MODELS = ["pymunk", "quasistatic"]
 L_FOOTPRINT = np.array(
@@ -45,7 +47,7 @@ def make_scenario(blocks, start, *, size=(0.24, 0.26), noise=0.0, materials=None
         robot=Robot(L_FOOTPRINT.copy()),
         start=np.array(start, dtype=float),
         camera=CameraSpec(noise_std=noise),
-        backend=BackendSpec(sim=SimSettings(**sim)),
+        backend=BackendSpec(settings={"sim": SimSettings(**sim)}),
     )
 
 

@@ -12,40 +12,26 @@ perception code drives the sim and the PR2.
 - ``close()``: release everything; the robot is left holding still.
 
 Backends are found by name (``make_backend``); their modules, and heavy libraries such
-as pymunk or roslibpy, are imported only when that backend is made.
+as pymunk or roslibpy, are imported only when that backend is made. Each backend
+validates its own scenario section (``backend.<name>``) with a settings dataclass that
+imports nothing heavy; ``load_scenario`` loads a scenario with every registered one.
 """
 
 from __future__ import annotations
 
 import importlib
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from grc.calibration import Calibration
-from grc.errors import BackendError
-
-if TYPE_CHECKING:
-    from grc.scenario import Scenario
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One camera frame with the pose measured when it was taken.
-
-    ``image``: ``(h, w, 3)`` uint8, BGR (OpenCV order).
-    ``pose``: measured robot pose ``[x, y, theta]`` in metres and radians, world frame.
-    ``t``: backend clock in seconds since ``reset``.
-    ``truth``: validation-only figures a simulator knows and a camera cannot see (e.g.
-    ``penetration_mm2``, the overlap of the robot with the undeformed real foam). The
-    controller and the cost measurement never read it.
-    """
-
-    image: np.ndarray
-    pose: np.ndarray
-    t: float
-    truth: dict[str, float] = field(default_factory=dict)
+from grc import scenario as _scenario
+from grc.backends.pr2.settings import PR2Settings
+from grc.backends.sim.settings import SimSettings
+from grc.core.errors import BackendError
+from grc.core.frame import Calibration, Frame
+from grc.scenario import Scenario
 
 
 @runtime_checkable
@@ -64,17 +50,42 @@ class Backend(Protocol):
     def close(self) -> None: ...
 
 
-# name -> "module:factory"; the factory takes (scenario, **options) and returns a Backend.
-REGISTRY: dict[str, str] = {
-    "sim": "grc.backends.sim:SimBackend",
-    "pr2": "grc.backends.pr2:PR2Backend",
+@dataclass(frozen=True)
+class Registration:
+    """A backend by name: ``factory`` is ``"module:Class"``, imported only when the backend
+    is made (it takes ``(scenario, **options)``); ``settings`` validates ``backend.<name>``."""
+
+    factory: str
+    settings: type
+
+
+# The one list of backends: scenario validation, the schema and the CLI read it from here.
+REGISTRY: dict[str, Registration] = {
+    "sim": Registration("grc.backends.sim.backend:SimBackend", SimSettings),
+    "pr2": Registration("grc.backends.pr2.backend:PR2Backend", PR2Settings),
 }
+SETTINGS: dict[str, type] = {name: r.settings for name, r in REGISTRY.items()}
 
 
-def make_backend(name: str, scenario: "Scenario", **options: Any) -> Backend:
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate the scenario at ``path`` with every registered backend's settings."""
+    return _scenario.load(path, SETTINGS)
+
+
+def scenario_from_data(data: Any, source: str = "<scenario>") -> Scenario:
+    """Validate plain data (as parsed from YAML) into a ``Scenario`` (``grc.scenario.from_data``)."""
+    return _scenario.from_data(data, SETTINGS, source)
+
+
+def scenario_schema() -> dict:
+    """The JSON Schema of scenario files, with every registered backend's section."""
+    return _scenario.json_schema(SETTINGS)
+
+
+def make_backend(name: str, scenario: Scenario, **options: Any) -> Backend:
     """Instantiate the backend registered as ``name`` for ``scenario``."""
     try:
-        target = REGISTRY[name]
+        target = REGISTRY[name].factory
     except KeyError:
         raise BackendError(f"unknown backend {name!r} (known: {', '.join(REGISTRY)})") from None
     module_name, attr = target.split(":")

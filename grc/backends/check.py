@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from grc.backends import Backend, Frame
-from grc.calibration import Calibration
-from grc.geometry import wrap_angle
+from grc.backends import Backend
+from grc.core.frame import Frame
+from grc.core.frame import Calibration
+from grc.core.geometry import wrap_angle
 
 
 def check_backend(
@@ -66,7 +67,7 @@ def check_backend(
         problems.append(f"name must be a non-empty str, got {backend.name!r}")
     calibration = backend.calibration
     if not isinstance(calibration, Calibration):
-        problems.append(f"calibration must be a grc.calibration.Calibration, got {type(calibration).__name__}")
+        problems.append(f"calibration must be a grc.core.frame.Calibration, got {type(calibration).__name__}")
         calibration = None
     else:
         problems += _check_calibration(calibration, scenario)

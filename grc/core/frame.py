@@ -1,12 +1,13 @@
-"""Camera calibration: the plane (metres) <-> image (pixels) mapping. Pure numpy.
+"""What a camera gives: a ``Frame`` (image + measured pose), and the ``Calibration``
+mapping the plane (metres) to the image (pixels). Pure numpy.
 
 A top-down camera over a flat test bed is a homography. The sim knows its own exactly;
-a real camera estimates one from markers (see ``grc.perception``).
+a real camera estimates one from markers (see ``grc.core.perception``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -60,3 +61,21 @@ def _apply(h: np.ndarray, points) -> np.ndarray:
     flat = pts.reshape(-1, 2)
     mapped = np.c_[flat, np.ones(len(flat))] @ h.T
     return (mapped[:, :2] / mapped[:, 2:3]).reshape(pts.shape)
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One camera frame with the pose measured when it was taken.
+
+    ``image``: ``(h, w, 3)`` uint8, BGR (OpenCV order).
+    ``pose``: measured robot pose ``[x, y, theta]`` in metres and radians, world frame.
+    ``t``: backend clock in seconds since ``reset``.
+    ``truth``: validation-only figures a simulator knows and a camera cannot see (e.g.
+    ``penetration_mm2``, the overlap of the robot with the undeformed real foam). The
+    controller and the cost measurement never read it.
+    """
+
+    image: np.ndarray
+    pose: np.ndarray
+    t: float
+    truth: dict[str, float] = field(default_factory=dict)

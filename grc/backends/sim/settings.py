@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from grc.config import require
+from grc.core.settings import require
 
 # The default physics step of the calibrated foam (unit multipliers) at a 10 mm lattice,
 # seconds. Particle mass scales with spacing^2 while the lattice springs and their

@@ -1,7 +1,7 @@
 """The environment: foam blocks and rigid obstacles on a rectangular map. Pure numpy.
 
 The planner sees the *model* world; the backend executes in the *real* world, which
-is the model with perturbations applied (``grc.perturb``). Both are ``World`` values.
+is the model with perturbations applied (``grc.core.perturb``). Both are ``World`` values.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from grc.geometry import coverage
+from grc.core.geometry import coverage
 
 
 @dataclass(frozen=True)

@@ -69,11 +69,11 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from grc.backends import Frame
-from grc.calibration import Calibration
-from grc.config import require
-from grc.errors import GrcError
-from grc.geometry import footprint_jacobian, sample_polygon, transform_points
+from grc.core.frame import Frame
+from grc.core.frame import Calibration
+from grc.core.settings import require
+from grc.core.errors import PerceptionError
+from grc.core.geometry import footprint_jacobian, sample_polygon, transform_points
 
 __all__ = [
     "PerceptionError",
@@ -107,9 +107,6 @@ _MIN_GRADIENT = 0.1  # |grad s| below this (per metre / per metre) has no usable
 _STENCIL = np.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
-class PerceptionError(GrcError):
-    """Perception cannot go on: calibration failed, colours are not separable, or a frame
-    does not match the calibration."""
 
 
 # ---------------------------------------------------------------------- settings

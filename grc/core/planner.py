@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grc.errors import PlanningError
+from grc.core.errors import PlanningError
 
 __all__ = ["LatticePath", "lattice_distance", "plan_lattice", "pareto_sweep"]
 

@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from grc.geometry import transform_points
+from grc.core.geometry import transform_points
 
 
 def _pyplot():

@@ -1,7 +1,7 @@
 """A simulated PR2: a rosbridge v2 server (JSON over WebSocket) in front of any ``Backend``.
 
 It is not a PR2 and not rosbridge: it is a small stand-in that speaks the part of the
-rosbridge v2 protocol a rosbridge client (roslibpy, hence ``grc.backends.pr2``) uses, so
+rosbridge v2 protocol a rosbridge client (roslibpy, hence ``grc.backends.pr2.backend``) uses, so
 the PR2 backend can be exercised end to end without a robot or ROS. By default it serves
 the sim backend of a scenario (``grc serve-sim SCENARIO --port 9090``); bound to
 127.0.0.1 unless told otherwise.
@@ -52,7 +52,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from grc.backends.pr2 import (
+from grc.backends.pr2.backend import (
     COMPRESSED_IMAGE,
     JOINT_STATE,
     POSE_STAMPED,
@@ -60,8 +60,8 @@ from grc.backends.pr2 import (
     header,
     pose_matrix,
 )
-from grc.backends.pr2_config import PR2Settings, PlaneMapping, invert, matrix_to_quat, pose_error, transform
-from grc.errors import BackendError, GrcError
+from grc.backends.pr2.settings import PR2Settings, PlaneMapping, invert, matrix_to_quat, pose_error, transform
+from grc.core.errors import BackendError, GrcError
 
 LOG = logging.getLogger(__name__)
 
@@ -677,7 +677,7 @@ class SimPR2:
 def _make(scenario, backend, settings, start, seed, options) -> SimPR2:
     owns = backend is None
     if scenario is not None:
-        settings = settings or scenario.backend.pr2
+        settings = settings or scenario.backend.of("pr2")
         start = scenario.start if start is None else start
         seed = scenario.seed if seed is None else seed
         if backend is None:

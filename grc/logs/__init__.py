@@ -1,6 +1,6 @@
 """Run logs: one self-contained MCAP file per execution, its writer and its readers.
 
-The contract (channel names, keys, JSON Schemas) lives in ``grc.channels``; this module
+The contract (channel names, keys, JSON Schemas) lives in ``grc.logs.channels``; this module
 is the only place that writes or reads the files. Layout::
 
     <out>/<scenario>/<controller>/run-NNN.mcap       complete (has /grc/summary)
@@ -50,8 +50,8 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
 from grc import __version__
-from grc import channels as ch
-from grc.errors import LogError
+from grc.logs import channels as ch
+from grc.core.errors import LogError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -349,7 +349,7 @@ def validate(topic: str, message: Mapping[str, Any]) -> None:
     Parameters
     ----------
     topic : str
-        A channel of ``grc.channels.CHANNELS``.
+        A channel of ``grc.logs.channels.CHANNELS``.
     message : mapping
         The decoded JSON message.
     """

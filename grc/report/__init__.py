@@ -58,8 +58,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grc import channels as ch
-from grc.errors import GrcError, LogError
+from grc.backends import scenario_from_data
+from grc.logs import channels as ch
+from grc.core.errors import GrcError, LogError, ReportInputError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -106,11 +107,6 @@ DEFINITIONS = {
 }
 
 
-class ReportInputError(GrcError):
-    """Bad input for ``grc report`` / ``grc check``: no logs, an unreadable folder, a mix
-    of experiments. Exit status 2 (nothing is written)."""
-
-    exit_code = 2
 
 
 # ---------------------------------------------------------------- finding the experiment
@@ -1027,7 +1023,7 @@ def passages_figure(exp: Experiment, colors: Mapping[str, str], scenario: Any = 
     """
     import matplotlib.collections as mcoll
 
-    from grc.geometry import transform_points
+    from grc.core.geometry import transform_points
 
     plt = _pyplot()
     frames = frames or {}
@@ -1210,7 +1206,7 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
         from grc import scenario as grc_scenario
 
         try:
-            scenario = grc_scenario.from_data(data, "<meta scenario>")
+            scenario = scenario_from_data(data, "<meta scenario>")
         except GrcError as err:
             notes.append(f"scenario in the meta could not be rebuilt ({err}): figure 2 drawn without the environment")
     passages = all_passages(exp)

@@ -1,4 +1,4 @@
-"""Scenarios: YAML files -> validated ``Scenario`` values.
+"""Loading scenarios: YAML files -> validated ``Scenario`` values, and where to find them.
 
 A scenario describes, in metres and radians, the environment *model* the planner sees,
 the *perturbations* that make the real environment, the robot, start and goal, the
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -20,221 +20,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-from grc import perturb
-from grc.backends.pr2_config import PR2Settings
-from grc.backends.sim_config import SimSettings
-from grc.config import FieldError, from_mapping, require, to_mapping
-from grc.errors import ScenarioError
-from grc.geometry import points_in_polygon, polygon_area, rect_polygon, transform_points
-from grc.world import Block, Material, World
-
-@dataclass(frozen=True)
-class CameraSpec:
-    """The top-down tracking camera.
-
-    ``px_per_mm``: resolution on the plane. ``noise_std``: Gaussian pixel noise, grey
-    levels (0-255) per channel. Colours are BGR, as OpenCV stores them.
-    ``noise_floor_frames``: frames of the undeformed scene taken before execution to
-    calibrate segmentation and the noise floor of the area measurement.
-    """
-
-    px_per_mm: float = 1.0
-    noise_std: float = 4.0
-    foam_bgr: tuple[int, int, int] = (60, 150, 235)
-    robot_bgr: tuple[int, int, int] = (90, 80, 70)
-    background_bgr: tuple[int, int, int] = (225, 225, 225)
-    noise_floor_frames: int = 5
-
-    def __post_init__(self):
-        require(self.px_per_mm > 0, "px_per_mm", f"must be > 0, got {self.px_per_mm}")
-        require(self.noise_std >= 0, "noise_std", f"must be >= 0, got {self.noise_std}")
-        require(self.noise_floor_frames >= 1, "noise_floor_frames", "must be >= 1")
-        for name in ("foam_bgr", "robot_bgr", "background_bgr"):
-            require(all(0 <= c <= 255 for c in getattr(self, name)), name, "channels must be in 0..255")
-
-
-@dataclass(frozen=True)
-class BackendSpec:
-    """Which backend executes, and each backend's own settings."""
-
-    name: str = "sim"
-    sim: SimSettings = field(default_factory=SimSettings)
-    pr2: PR2Settings = field(default_factory=PR2Settings)
-
-    def __post_init__(self):
-        require(self.name in ("sim", "pr2"), "name", f"must be 'sim' or 'pr2', got {self.name!r}")
-
-
-@dataclass(frozen=True, eq=False)
-class Robot:
-    """The held rigid body: ``footprint`` polygon ``(k, 2)`` in metres, robot frame; its
-    origin is the reference point whose pose the path gives."""
-
-    footprint: np.ndarray
-
-
-@dataclass(frozen=True)
-class PlannerSettings:
-    """Lattice A* settings: ``headings`` per turn; Pareto weight ``w`` in [0, 1] between
-    path length (w = 0) and accumulated state cost (w = 1); ``heading_weight``: the length
-    of one heading step, in cells, in the edge metric."""
-
-    headings: int = 16
-    w: float = 0.5
-    heading_weight: float = 1.0
-
-    def __post_init__(self):
-        require(self.headings >= 1, "headings", f"must be >= 1, got {self.headings}")
-        require(0.0 <= self.w <= 1.0, "w", f"must be in [0, 1], got {self.w}")
-        require(self.heading_weight > 0, "heading_weight", "must be > 0")
-
-
-@dataclass(frozen=True)
-class Passage:
-    """A named region ``(x0, y0, x1, y1)`` in metres; path states inside it belong to it."""
-
-    name: str
-    region: tuple[float, float, float, float]
-
-    def __post_init__(self):
-        x0, y0, x1, y1 = self.region
-        require(x0 < x1 and y0 < y1, "region", "must be [x0, y0, x1, y1] with x0 < x1 and y0 < y1")
-
-    def contains(self, xy) -> np.ndarray:
-        xy = np.asarray(xy, dtype=float)
-        x0, y0, x1, y1 = self.region
-        return (xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0) & (xy[..., 1] <= y1)
-
-
-@dataclass(frozen=True, eq=False)
-class Scenario:
-    """A validated scenario. ``model`` is what the planner sees; ``real`` is the model
-    with the perturbations applied, what the backend executes in. ``resolved`` is the
-    plain-data scenario with every default filled in (logged in ``/grc/meta``)."""
-
-    name: str
-    source: str
-    sha256: str
-    resolved: dict[str, Any]
-    model: World
-    real: World
-    robot: Robot
-    start: np.ndarray
-    goal: np.ndarray
-    planner: PlannerSettings
-    camera: CameraSpec
-    perception: Any
-    backend: BackendSpec
-    controllers: tuple[Any, ...]
-    runs: int
-    seed: int
-    passages: tuple[Passage, ...]
-
-
-# The robot of the paper: an 8 cm square with one 4 cm quadrant removed (an L), metres.
-PAPER_FOOTPRINT = (
-    (-0.055, -0.020), (0.025, -0.020), (0.025, 0.060), (-0.015, 0.060), (-0.015, 0.020), (-0.055, 0.020),
-)
-
-
-# --- The YAML shape. Each section is a dataclass read by grc.config.from_mapping. ---
-
-
-@dataclass(frozen=True)
-class MapSpec:
-    """Map size and grid cell, metres."""
-
-    width: float
-    height: float
-    cell: float
-
-    def __post_init__(self):
-        for name in ("width", "height", "cell"):
-            require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
-        for name in ("width", "height"):
-            cells = getattr(self, name) / self.cell
-            require(abs(cells - round(cells)) < 1e-6, name, f"must be a whole number of cells ({cells:g})")
-
-
-@dataclass(frozen=True)
-class MaterialSpec:
-    sensitivity: float = 1.0
-    deformability: float = 1.0
-    stiffness: float = 1.0
-    damping: float = 1.0
-
-    def __post_init__(self):
-        require(self.sensitivity >= 0, "sensitivity", "must be >= 0")
-        require(0 <= self.deformability <= 1, "deformability", "must be in [0, 1] (0 = rigid)")
-        require(self.stiffness > 0, "stiffness", "must be > 0")
-        require(self.damping > 0, "damping", "must be > 0")
-
-
-@dataclass(frozen=True)
-class BlockSpec:
-    """A block: ``rect: [x0, y0, width, height]`` or ``polygon: [[x, y], ...]``, metres."""
-
-    name: str
-    material: str = "foam"
-    rect: tuple[float, float, float, float] | None = None
-    polygon: tuple[tuple[float, float], ...] | None = None
-
-    def __post_init__(self):
-        require((self.rect is None) != (self.polygon is None), "rect", "give exactly one of rect or polygon")
-        if self.rect is not None:
-            require(self.rect[2] > 0 and self.rect[3] > 0, "rect", "width and height must be > 0")
-        else:
-            require(len(self.polygon) >= 3, "polygon", "needs at least 3 vertices")
-            require(polygon_area(self.polygon) > 0, "polygon", "has zero area")
-
-    def to_polygon(self) -> np.ndarray:
-        return rect_polygon(*self.rect) if self.rect is not None else np.asarray(self.polygon, dtype=float)
-
-
-@dataclass(frozen=True)
-class RobotSpec:
-    footprint: tuple[tuple[float, float], ...] = PAPER_FOOTPRINT
-
-    def __post_init__(self):
-        require(len(self.footprint) >= 3, "footprint", "needs at least 3 vertices")
-        require(polygon_area(self.footprint) > 0, "footprint", "has zero area")
-
-
-@dataclass(frozen=True)
-class ExperimentSpec:
-    runs: int = 10
-    seed: int = 0
-    controllers: tuple[dict, ...] = (
-        {"name": "open-loop", "kind": "open_loop"},
-        {"name": "grc-zero-step", "kind": "grc", "lookahead": 0},
-        {"name": "grc-one-step", "kind": "grc", "lookahead": 1},
-    )
-
-    def __post_init__(self):
-        require(self.runs >= 1, "runs", f"must be >= 1, got {self.runs}")
-        require(self.seed >= 0, "seed", f"must be >= 0, got {self.seed}")
-        require(len(self.controllers) >= 1, "controllers", "needs at least one controller")
-
-
-@dataclass(frozen=True)
-class ScenarioSpec:
-    """The whole file, as written (before perturbations are applied)."""
-
-    name: str
-    map: MapSpec
-    blocks: tuple[BlockSpec, ...]
-    start: tuple[float, float, float]
-    goal: tuple[float, float, float]
-    description: str = ""
-    materials: dict = field(default_factory=lambda: {"foam": {}})
-    robot: RobotSpec = field(default_factory=RobotSpec)
-    planner: PlannerSettings = field(default_factory=PlannerSettings)
-    perturbations: tuple[dict, ...] = ()
-    passages: tuple[Passage, ...] = ()
-    camera: CameraSpec = field(default_factory=CameraSpec)
-    perception: dict = field(default_factory=dict)
-    backend: BackendSpec = field(default_factory=BackendSpec)
-    experiment: ExperimentSpec = field(default_factory=ExperimentSpec)
+from grc.core import perturb
+from grc.core.control import ControllerSpec
+from grc.core.errors import ScenarioError
+from grc.core.geometry import points_in_polygon, transform_points
+from grc.core.perception import PerceptionSettings
+from grc.core.settings import FieldError, dataclass_schema, from_mapping, require, to_mapping
+from grc.core.world import Block, Material, World
+from grc.scenario.spec import BackendSpec, MaterialSpec, Robot, Scenario, ScenarioSpec
 
 
 class _StrictLoader(yaml.SafeLoader):
@@ -270,25 +63,28 @@ def parse_yaml(text: str | bytes, source: str) -> Any:
         raise ScenarioError(source, "", f"not valid YAML{where}: {problem}") from None
 
 
-def load(path: str | Path) -> Scenario:
-    """Read and validate the scenario file at ``path``."""
+def load(path: str | Path, backends: Mapping[str, type]) -> Scenario:
+    """Read and validate the scenario file at ``path``.
+
+    ``backends`` maps each backend name to its settings dataclass (the ``backend.<name>``
+    sections); ``grc.backends.load_scenario`` passes the registered ones."""
     path = Path(path)
     source = str(path)
     try:
         data = path.read_bytes()
     except OSError as e:
         raise ScenarioError(source, "", f"cannot read: {e.strerror or e}") from None
-    return from_data(parse_yaml(data, source), source)
+    return from_data(parse_yaml(data, source), backends, source)
 
 
-def from_data(data: Any, source: str = "<scenario>") -> Scenario:
+def from_data(data: Any, backends: Mapping[str, type], source: str = "<scenario>") -> Scenario:
     """Validate plain data (as parsed from YAML) into a ``Scenario``."""
     if not isinstance(data, dict):
         kind = "empty" if data is None else f"a {type(data).__name__}"
         raise ScenarioError(source, "", f"a scenario must be a mapping of sections, this file is {kind}")
     try:
         spec = from_mapping(ScenarioSpec, data)
-        return build(spec, source)
+        return build(spec, backends, source)
     except FieldError as e:
         raise ScenarioError(source, e.field, e.problem) from None
 
@@ -297,11 +93,8 @@ def _settings(cls: type, mapping: Any, field_name: str):
     return from_mapping(cls, mapping, field_name)
 
 
-def build(spec: ScenarioSpec, source: str) -> Scenario:
+def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scenario:
     """Cross-check a parsed spec and build the model and real worlds. Raises FieldError."""
-    from grc.control import ControllerSpec
-    from grc.perception import PerceptionSettings
-
     materials = {}
     for name, m in spec.materials.items():
         require(isinstance(name, str), "materials", f"material names must be strings, got {name!r}")
@@ -346,7 +139,10 @@ def build(spec: ScenarioSpec, source: str) -> Scenario:
         require(c.name not in cnames[:i], f"experiment.controllers[{i}].name", f"duplicate controller {c.name!r}")
     perception = from_mapping(PerceptionSettings, spec.perception, "perception")
 
+    backend = _backend(spec.backend, backends)
+
     resolved = to_mapping(spec)
+    resolved["backend"] = {"name": backend.name, **{k: to_mapping(v) for k, v in backend.settings.items()}}
     resolved["materials"] = {k: to_mapping(v) for k, v in materials.items()}
     resolved["perturbations"] = [{"op": raw["op"], **to_mapping(p)} for raw, p in zip(spec.perturbations, perturbations)]
     resolved["experiment"]["controllers"] = [to_mapping(c) for c in controllers]
@@ -355,9 +151,21 @@ def build(spec: ScenarioSpec, source: str) -> Scenario:
     return Scenario(
         name=spec.name, source=source, sha256=digest, resolved=resolved, model=model, real=real,
         robot=Robot(footprint), start=start, goal=goal, planner=spec.planner, camera=spec.camera,
-        perception=perception, backend=spec.backend, controllers=controllers, runs=spec.experiment.runs,
+        perception=perception, backend=backend, controllers=controllers, runs=spec.experiment.runs,
         seed=spec.experiment.seed, passages=spec.passages,
     )
+
+
+def _backend(raw: Any, backends: Mapping[str, type]) -> BackendSpec:
+    """The ``backend:`` section: ``name`` and one settings section per registered backend."""
+    require(isinstance(raw, dict), "backend", "must be a mapping")
+    known = ", ".join(backends)
+    name = raw.get("name", "sim")
+    require(isinstance(name, str) and name in backends, "backend.name", f"must be one of {known}, got {name!r}")
+    for key in raw:
+        require(key == "name" or key in backends, f"backend.{key}", f"unknown field (known: name, {known})")
+    settings = {k: from_mapping(cls, raw.get(k) or {}, f"backend.{k}") for k, cls in backends.items()}
+    return BackendSpec(name=name, settings=settings)
 
 
 def _check_pose(label: str, pose: np.ndarray, footprint: np.ndarray, world: World) -> None:
@@ -403,15 +211,14 @@ def available() -> list[Path]:
     return sorted({f.name: f for d in reversed(scenario_dirs()) for f in d.glob("*.yaml")}.values())
 
 
-def json_schema() -> dict:
+def json_schema(backends: Mapping[str, type]) -> dict:
     """A JSON Schema for scenario files, derived from the dataclasses, for editors."""
-    from grc.control import ControllerSpec
-    from grc.perception import PerceptionSettings
-    from grc.schema import dataclass_schema
-
     schema = dataclass_schema(ScenarioSpec, overrides={
         "experiment.controllers": {"type": "array", "items": dataclass_schema(ControllerSpec)},
         "perception": dataclass_schema(PerceptionSettings),
+        "backend": {"type": "object", "additionalProperties": False, "properties": {
+            "name": {"enum": list(backends), "default": "sim", "description": "Which backend executes."},
+            **{k: dataclass_schema(cls) for k, cls in backends.items()}}},
         "materials": {"type": "object", "additionalProperties": dataclass_schema(MaterialSpec)},
         "perturbations": {"type": "array", "items": {"oneOf": [
             {**dataclass_schema(cls, extra={"op": {"const": op}}), "required": ["op"]} for op, cls in perturb.OPS.items()

@@ -33,10 +33,11 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-from grc import __version__, stop
-from grc.control import ControllerSpec
-from grc.errors import GrcError
-from grc.plans import Plan, plan_scenario
+from grc import __version__
+from grc.run import stop
+from grc.core.control import ControllerSpec
+from grc.core.errors import UsageError
+from grc.plan import Plan, plan_scenario
 from grc.scenario import Scenario
 
 
@@ -112,10 +113,6 @@ def check_compatible(exp_dir: Path, scenario: Scenario, base_seed: int) -> None:
                          "use another --out, or the same --seed")
 
 
-class UsageError(GrcError):
-    """Bad usage: exit status 2, nothing written."""
-
-    exit_code = 2
 
 
 def cached_plan(exp_dir: Path, scenario: Scenario) -> Plan | None:
@@ -223,7 +220,7 @@ class _DaskExecutor(Executor):
 
 def execute_task(scenario: Scenario, plan: Plan, task: Task, options: Options) -> dict[str, Any]:
     """Run one execution and write its log; returns its summary. Runs in a worker."""
-    from grc.execute import execute_logged
+    from grc.run.loop import execute_logged
 
     return execute_logged(scenario, plan, task, options)
 
@@ -232,7 +229,7 @@ def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Option
               on_done: Callable[[Task, dict[str, Any]], None]) -> None:
     """Execute ``tasks`` inline or on ``executor``, calling ``on_done`` as each finishes.
 
-    A stop request (``grc.stop``) cancels what has not started; running executions stop
+    A stop request (``grc.run.stop``) cancels what has not started; running executions stop
     at their next state, and ``KeyboardInterrupt`` is raised here.
     """
     if executor is None:

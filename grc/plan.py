@@ -12,10 +12,10 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from grc.cost import CostVolume, cost_volume
-from grc.errors import PlanningError
-from grc.geometry import wrap_angle
-from grc.planner import LatticePath, pareto_sweep, plan_lattice
+from grc.core.cost import CostVolume, cost_volume
+from grc.core.errors import PlanningError
+from grc.core.geometry import wrap_angle
+from grc.core.planner import LatticePath, pareto_sweep, plan_lattice
 from grc.scenario import Passage, Scenario
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grc.config import require
+from grc.core.settings import require
 
 _S = math.sqrt(0.5)
 
@@ -100,7 +100,7 @@ def _wrap(theta: float) -> float:
 
 @dataclass(frozen=True)
 class PR2Settings:
-    """How grc drives a PR2 (or the simulated PR2, ``grc.simpr2``) through rosbridge.
+    """How grc drives a PR2 (or the simulated PR2, ``grc.backends.pr2.simulator``) through rosbridge.
 
     Connection
     ----------

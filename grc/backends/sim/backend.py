@@ -75,12 +75,12 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from grc.backends import Frame
-from grc.backends.sim_config import SimSettings
-from grc.calibration import Calibration
-from grc.config import FieldError, with_overrides
-from grc.errors import BackendError
-from grc.geometry import points_in_polygon, polygon_area, round_corners, sample_polygon, transform_points, wrap_angle
+from grc.core.frame import Frame
+from grc.backends.sim.settings import SimSettings
+from grc.core.frame import Calibration
+from grc.core.settings import FieldError, with_overrides
+from grc.core.errors import BackendError
+from grc.core.geometry import points_in_polygon, polygon_area, round_corners, sample_polygon, transform_points, wrap_angle
 
 MM_PER_M = 1000.0
 
@@ -899,7 +899,7 @@ class SimBackend:
 
     def __init__(self, scenario, **options):
         try:
-            settings = with_overrides(scenario.backend.sim, options, "backend.sim")
+            settings = with_overrides(scenario.backend.of("sim"), options, "backend.sim")
         except FieldError as e:
             raise BackendError(f"sim settings: {e}") from None
         s = self.settings = settings

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grc.geometry import TAU, coverage, transform_points, wrap_angle
-from grc.world import MaterialGrids, World, rasterize
+from grc.core.geometry import TAU, coverage, transform_points, wrap_angle
+from grc.core.world import MaterialGrids, World, rasterize
 
 
 @dataclass(frozen=True)

@@ -27,11 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from grc import __version__, control, perception, stop
-from grc.backends import Backend, Frame
-from grc.errors import BackendError, GrcError
-from grc.geometry import transform_points, wrap_angle
-from grc.plans import Plan
+from grc import __version__
+from grc.core import control
+from grc.core import perception
+from grc.run import stop
+from grc.backends import Backend
+from grc.core.frame import Frame
+from grc.core.errors import BackendError, GrcError
+from grc.core.geometry import transform_points, wrap_angle
+from grc.plan import Plan
 from grc.scenario import Scenario
 
 TIMERS = ("physics", "camera", "perception", "control", "logging")
@@ -92,7 +96,7 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
     footprint = scenario.robot.footprint
     samples = perception.footprint_samples(footprint, settings)
     normals = path_normals(path)
-    # A real robot may refuse to go on past a cost spike (grc.backends.pr2: max_cost_mm2).
+    # A real robot may refuse to go on past a cost spike (grc.backends.pr2.backend: max_cost_mm2).
     check_cost = getattr(backend, "check_cost", None)
     steps = 0
     cumulative = 0.0
@@ -205,7 +209,7 @@ def _log_start(writer, scenario: Scenario, plan: Plan, frame: Frame, backend: Ba
     writer.plan({"states": plan.states.tolist(), "planned_cost": plan.planned_cost.tolist(),
                  "passages": plan.passages, "stats": plan.stats, "length": plan.length, "cost": plan.cost,
                  "value": plan.value, "w": plan.w})
-    from grc.world import rasterize
+    from grc.core.world import rasterize
 
     grids = rasterize(scenario.model)
     writer.grid({"foam": grids.foam, "sensitivity": grids.sensitivity}, scenario.model.cell, t=frame.t)

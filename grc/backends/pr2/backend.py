@@ -1,4 +1,4 @@
-"""The PR2 backend: drives a real PR2 (or the simulated PR2 of ``grc.simpr2``) over rosbridge.
+"""The PR2 backend: drives a real PR2 (or the simulated PR2 of ``grc.backends.pr2.simulator``) over rosbridge.
 
 The robot is reached through a rosbridge v2 WebSocket server with roslibpy (pure Python;
 no local ROS install; ROS 1 and ROS 2 robots alike). roslibpy is imported only when a
@@ -41,8 +41,8 @@ from typing import Any
 
 import numpy as np
 
-from grc.backends import Frame
-from grc.backends.pr2_config import (
+from grc.core.frame import Frame
+from grc.backends.pr2.settings import (
     PlaneMapping,
     PlaneReading,
     PR2Settings,
@@ -50,9 +50,9 @@ from grc.backends.pr2_config import (
     pose_error,
     transform,
 )
-from grc.calibration import Calibration
-from grc.config import FieldError, with_overrides
-from grc.errors import BackendError, GrcError
+from grc.core.frame import Calibration
+from grc.core.settings import FieldError, with_overrides
+from grc.core.errors import BackendError, GrcError
 
 LOG = logging.getLogger(__name__)
 
@@ -273,7 +273,7 @@ class PR2Backend:
 
     def __init__(self, scenario, **options):
         try:
-            settings = with_overrides(scenario.backend.pr2, options, "backend.pr2")
+            settings = with_overrides(scenario.backend.of("pr2"), options, "backend.pr2")
         except FieldError as e:
             raise BackendError(f"pr2 settings: {e}") from None
         self.settings: PR2Settings = settings
@@ -504,7 +504,7 @@ class PR2Backend:
         if s.calibration == "aruco":
             import cv2
 
-            from grc.perception import calibration_from_aruco
+            from grc.core.perception import calibration_from_aruco
 
             dictionary = getattr(cv2.aruco, s.aruco_dictionary, None)
             if dictionary is None:

@@ -23,8 +23,8 @@ from typing import Literal, Union
 
 import numpy as np
 
-from grc.config import require
-from grc.world import Block, World
+from grc.core.settings import require
+from grc.core.world import Block, World
 
 Side = Literal["left", "right", "bottom", "top"]
 _SIDE_AXIS = {"left": (0, -1.0), "right": (0, 1.0), "bottom": (1, -1.0), "top": (1, 1.0)}

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grc.config import FieldError, require, to_mapping
+from grc.core.settings import FieldError, require, to_mapping
 
 KINDS = ("open_loop", "grc", "grc_damped", "grc_window")
 """Controller kinds, as a scenario's ``controllers[*].kind`` names them."""
@@ -49,7 +49,7 @@ _PARALLEL_RTOL = 1e-12
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """One controller of a scenario (``controllers[*]``); built by ``grc.config.from_mapping``.
+    """One controller of a scenario (``controllers[*]``); built by ``grc.core.settings.from_mapping``.
 
     Attributes
     ----------
@@ -152,7 +152,7 @@ class ControllerSpec:
 
         Raises
         ------
-        grc.config.FieldError
+        grc.core.settings.FieldError
             ``metric_weights`` has the wrong length, or ``dim`` has no default.
 
         Examples

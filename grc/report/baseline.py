@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from grc.errors import GrcError
+from grc.core.errors import BaselineError, GrcError
 
 BASELINE_FORMAT = "grc-baseline/1"
 DEFAULT_RTOL = 0.05
@@ -52,10 +52,6 @@ COST_STATS = ("mean_total_cost", "max_total_cost")
 COUNT_STATS = ("runs", "complete")
 
 
-class BaselineError(GrcError):
-    """The baseline file is missing, unreadable or not a grc baseline. Exit status 2."""
-
-    exit_code = 2
 
 
 # ---------------------------------------------------------------- statistics
