@@ -1,0 +1,76 @@
+"""Where an execution's time goes, and how two versions of grc compare side by side.
+
+Runs the paper scenario's executions through the ``grc`` command of each given
+environment (``--grc PATH`` may repeat: e.g. a venv of today's main and one of a
+previous commit), alternating between them so both see the same machine load, and
+reads the per-part timings every log's ``/grc/summary`` carries (``timing``: physics,
+camera, perception, control, logging; seconds) with the plain mcap reader, so any
+version's logs can be read. Prints the mean seconds per execution for each part, and
+the ratio of the totals. Timings are reported, never asserted.
+
+    python bench/bench_execution.py --grc /tmp/old/bin/grc --grc grc --runs 3 --controller grc-one-step
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+PARTS = ("physics", "camera", "perception", "control", "logging")
+
+
+def timings(logdir: Path) -> list[dict[str, float]]:
+    """The ``timing`` mapping (plus ``wall_s``) of every complete log under ``logdir``."""
+    out = []
+    for path in sorted(logdir.rglob("run-*.mcap")):
+        with open(path, "rb") as f:
+            for _, _, message in make_reader(f).iter_messages(topics=["/grc/summary"]):
+                summary = json.loads(message.data)
+                out.append({**summary.get("timing", {}), "wall_s": summary.get("wall_s", float("nan")),
+                            "status": summary.get("status")})
+    return out
+
+
+def run_once(grc: str, scenario: str, controller: str, runs: int, out: Path) -> float:
+    start = time.perf_counter()
+    subprocess.run([grc, "run", scenario, "--runs", str(runs), "--controller", controller, "--workers", "1",
+                    "--out", str(out), "--quiet"], check=True, capture_output=True)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--grc", action="append", required=True, help="a grc executable (repeat to compare)")
+    ap.add_argument("--scenario", default="paper")
+    ap.add_argument("--controller", default="grc-one-step")
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--rounds", type=int, default=2, help="alternations between the versions")
+    args = ap.parse_args()
+    results: dict[str, list[dict[str, float]]] = {g: [] for g in args.grc}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(args.rounds):
+            for i, grc in enumerate(args.grc):
+                out = Path(tmp) / f"v{i}-r{r}"
+                run_once(grc, args.scenario, args.controller, args.runs, out)
+                results[grc] += timings(out)
+    totals = {}
+    print(f"{args.scenario} / {args.controller}: seconds per execution (mean of {args.runs} x {args.rounds})")
+    print(f"{'grc':<40}" + "".join(f"{p:>11}" for p in (*PARTS, "sum", "wall")))
+    for grc, rows in results.items():
+        mean = {p: sum(r.get(p, 0.0) for r in rows) / len(rows) for p in (*PARTS, "wall_s")}
+        totals[grc] = sum(mean[p] for p in PARTS)
+        print(f"{grc[-40:]:<40}" + "".join(f"{mean[p]:>11.3f}" for p in PARTS)
+              + f"{totals[grc]:>11.3f}{mean['wall_s']:>11.3f}")
+    first = args.grc[0]
+    for grc in args.grc[1:]:
+        print(f"speed-up of {grc} over {first}: {totals[first] / totals[grc]:.2f}x (sum of parts)")
+
+
+if __name__ == "__main__":
+    main()
