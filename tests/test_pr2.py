@@ -18,15 +18,10 @@ import pytest
 from hypothesis import given, settings as hyp_settings, strategies as st
 
 from grc.core.frame import Frame
-from grc.backends.pr2.backend import TFBuffer, decode_image, header, pose_matrix, stamp_seconds
-from grc.backends.pr2.settings import (
-    PlaneMapping,
-    PR2Settings,
-    matrix_to_quat,
-    pose_error,
-    quat_to_matrix,
-    transform,
-)
+from grc.backends.pr2.mapping import PlaneMapping, pose_error
+from grc.backends.pr2.messages import decode_image, header, pose_matrix, stamp_seconds
+from grc.backends.pr2.settings import PR2Settings
+from grc.backends.pr2.tf import TFBuffer, matrix_to_quat, quat_to_matrix, transform
 from grc.core.frame import Calibration
 from grc.core.settings import FieldError, from_mapping
 from grc.backends import load_scenario

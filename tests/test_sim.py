@@ -14,7 +14,9 @@ from hypothesis import strategies as st
 from grc.backends import make_backend
 from grc.core.frame import Frame
 from grc.backends.check import check_backend
-from grc.backends.sim.backend import SimBackend, _clip, build_lattice, convex_pieces
+from grc.backends.sim.backend import SimBackend, convex_pieces
+from grc.backends.sim.lattice import build_lattice
+from grc.core.geometry import clip_convex as _clip
 from grc.backends.sim.settings import SimSettings, stable_dt
 from grc.core.frame import Calibration
 from grc.core.settings import FieldError, from_mapping
@@ -454,3 +456,25 @@ def test_paper_scale_smoke():
     assert cpu < 6.0, f"{len(states)} states took {cpu:.2f} s of CPU"
     assert max(truth) > 300  # the passages were pushed through
     assert np.corrcoef(loss, truth)[0, 1] > 0.95
+
+
+def test_the_quasistatic_model_runs_without_pymunk():
+    # pymunk blocked: the quasi-static engine, the lattice and the camera must not need it.
+    code = (
+        "import sys; sys.modules['pymunk'] = None\n"
+        "import numpy as np\n"
+        "from grc.backends import load_scenario\n"
+        "from grc.backends.sim.backend import SimBackend\n"
+        "sc = load_scenario('scenarios/quick.yaml')\n"
+        "b = SimBackend(sc, model='quasistatic')\n"
+        "b.reset(0); b.move_to(np.asarray(sc.start) + [0.002, 0, 0])\n"
+        "print(b.capture().image.shape, 'pymunk' in sys.modules and sys.modules['pymunk'] is not None)\n"
+    )
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("False")

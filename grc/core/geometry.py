@@ -69,7 +69,8 @@ def polygon_area(polygon) -> float:
     """
     p = np.asarray(polygon, dtype=float)
     x, y = p[:, 0], p[:, 1]
-    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0)
+    # The wrap-around term by hand, not np.roll: this runs per contact piece per frame.
+    return 0.5 * abs(float(x[:-1] @ y[1:] - y[:-1] @ x[1:] + x[-1] * y[0] - y[-1] * x[0]))
 
 
 def points_in_polygon(points, polygon) -> np.ndarray:
@@ -92,6 +93,320 @@ def points_in_polygon(points, polygon) -> np.ndarray:
         x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
     crossings = straddles & (x < x_cross)
     return (np.count_nonzero(crossings, axis=-1) % 2).astype(bool)
+
+
+# --------------------------------------------------------------------------------------
+# Polygon operations for the sim's contact and camera geometry (any unit; the sim uses
+# millimetres). Polygons are ``(k, 2)`` arrays; "counter-clockwise" is a positive
+# shoelace sum.
+
+
+def counter_clockwise(polygon) -> np.ndarray:
+    """The polygon with counter-clockwise winding (a float copy only if reversed).
+
+    Parameters
+    ----------
+    polygon : array_like, shape (k, 2)
+        Vertices in order, either winding.
+
+    >>> counter_clockwise([[0, 0], [0, 1], [1, 0]]).tolist()
+    [[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]]
+    """
+    p = np.asarray(polygon, dtype=float)
+    signed = np.dot(p[:, 0], np.roll(p[:, 1], -1)) - np.dot(p[:, 1], np.roll(p[:, 0], -1))
+    return p if signed >= 0 else p[::-1].copy()
+
+
+def triangle_areas(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Signed areas of index triangles, positive when counter-clockwise.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Vertex positions.
+    triangles : ndarray of int, shape (t, 3)
+        Vertex indices of each triangle.
+
+    Returns
+    -------
+    ndarray, shape (t,)
+        Half the cross product of the two edges from the first vertex (square units).
+
+    >>> triangle_areas(np.array([[0.0, 0], [1, 0], [0, 1]]), np.array([[0, 1, 2], [0, 2, 1]])).tolist()
+    [0.5, -0.5]
+    """
+    a, b, c = points[triangles[:, 0]], points[triangles[:, 1]], points[triangles[:, 2]]
+    return 0.5 * ((b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0]))
+
+
+def nearest_on_boundary(points: np.ndarray, polygon: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance from each point to a polygon's boundary, and the nearest boundary point.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 2)
+        Query points.
+    polygon : ndarray, shape (k, 2)
+        The closed polygon (either winding); its edges are the segments between
+        consecutive vertices and from the last back to the first.
+
+    Returns
+    -------
+    distance : ndarray, shape (n,)
+        Unsigned distance to the nearest edge (the unit of the inputs).
+    nearest : ndarray, shape (n, 2)
+        The nearest boundary point of each query point.
+
+    >>> d, q = nearest_on_boundary(np.array([[0.5, 0.2]]), rect_polygon(0, 0, 1, 1))
+    >>> round(float(d[0]), 12), q.round(12).tolist()
+    (0.2, [[0.5, 0.0]])
+    """
+    a = polygon
+    e = np.roll(polygon, -1, axis=0) - a
+    rel = points[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("nkd,kd->nk", rel, e) / np.einsum("kd,kd->k", e, e), 0.0, 1.0)
+    near = a[None] + t[..., None] * e[None]
+    d = np.linalg.norm(points[:, None, :] - near, axis=-1)
+    k = np.argmin(d, axis=1)
+    idx = np.arange(len(points))
+    return d[idx, k], near[idx, k]
+
+
+def is_convex(polygon: np.ndarray, tol: float = 1e-9) -> bool:
+    """Whether a counter-clockwise polygon turns left (or goes straight) at every vertex.
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (k, 2)
+        Counter-clockwise vertices.
+    tol : float
+        Cross products down to ``-tol`` (square units) count as straight.
+
+    >>> is_convex(rect_polygon(0, 0, 2, 1)), is_convex(np.array([[0.0, 0], [2, 0], [1, 0.2], [1, 1]]))
+    (True, False)
+    """
+    o = np.roll(polygon, 1, axis=0)
+    b = np.roll(polygon, -1, axis=0)
+    a = polygon
+    cross = (a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0])
+    return bool(np.all(cross >= -tol))
+
+
+def merge_convex(polygon: np.ndarray, triangles) -> list[np.ndarray]:
+    """Merge a triangulation into few convex pieces (Hertel-Mehlhorn).
+
+    Repeatedly joins two pieces that share an edge when the union stays convex. The
+    pieces tile the polygon exactly and keep its winding.
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (k, 2)
+        A simple counter-clockwise polygon.
+    triangles : sequence of (int, int, int)
+        A triangulation of it by vertex index, each counter-clockwise (ear clipping).
+
+    Returns
+    -------
+    list of ndarray, each shape (m, 2)
+        The convex pieces' vertices.
+
+    >>> L = np.array([[0, 0], [2, 0], [2, 2], [1, 2], [1, 1], [0, 1]], dtype=float)
+    >>> tris = [(5, 0, 1), (5, 1, 4), (4, 1, 2), (4, 2, 3)]
+    >>> pieces = merge_convex(L, tris)
+    >>> len(pieces), sum(polygon_area(p) for p in pieces)
+    (2, 3.0)
+    """
+    pieces = [list(t) for t in triangles]
+    merged = True
+    while merged:
+        merged = False
+        for a in range(len(pieces)):
+            for b in range(a + 1, len(pieces)):
+                joined = _join_cycles(pieces[a], pieces[b])
+                if joined is not None and is_convex(polygon[joined]):
+                    pieces[a] = joined
+                    del pieces[b]
+                    merged = True
+                    break
+            if merged:
+                break
+    return [polygon[p] for p in pieces]
+
+
+def _join_cycles(p: list[int], q: list[int]) -> list[int] | None:
+    """Merge two counter-clockwise index cycles sharing an edge, or None."""
+    for k in range(len(p)):
+        u, v = p[k], p[(k + 1) % len(p)]
+        for m in range(len(q)):
+            if q[m] == v and q[(m + 1) % len(q)] == u:
+                pr = p[k + 1 :] + p[: k + 1]  # v ... u
+                qr = q[m + 1 :] + q[: m + 1]  # u ... v
+                return pr + qr[1:-1]
+    return None
+
+
+def clip_convex(subject: np.ndarray, convex: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman: ``subject`` (any simple polygon) clipped by a convex polygon.
+
+    The result's shoelace area is the exact overlap area (a concave subject may leave
+    zero-width bridges, which add no area).
+
+    Parameters
+    ----------
+    subject : ndarray, shape (k, 2)
+        The polygon to clip, either winding.
+    convex : ndarray, shape (m, 2)
+        The clipping polygon, convex and counter-clockwise.
+
+    Returns
+    -------
+    ndarray, shape (j, 2)
+        The clipped polygon (``j`` may be 0).
+
+    >>> square = rect_polygon(0, 0, 2, 2)
+    >>> polygon_area(clip_convex(square, square + 1))
+    1.0
+    >>> L = np.array([[0, 0], [2, 0], [2, 2], [1, 2], [1, 1], [0, 1]], dtype=float)
+    >>> polygon_area(clip_convex(L, square + 0.5)), polygon_area(clip_convex(resample_polygon(L, 0.01), square + 0.5))
+    (1.75, 1.75)
+    """
+    subject = np.asarray(subject, dtype=float)
+    if len(subject) > 24:
+        return _clip_convex_many(subject, convex)
+    # Short subjects: plain floats beat numpy's per-call overhead.
+    out = [(float(x), float(y)) for x, y in subject]
+    n = len(convex)
+    for i in range(n):
+        if not out:
+            break
+        ax, ay = float(convex[i][0]), float(convex[i][1])
+        ex, ey = float(convex[(i + 1) % n][0]) - ax, float(convex[(i + 1) % n][1]) - ay
+        inp, out = out, []
+        p = inp[-1]
+        sp = ex * (p[1] - ay) - ey * (p[0] - ax)
+        for q in inp:
+            sq = ex * (q[1] - ay) - ey * (q[0] - ax)
+            if (sq >= 0) != (sp >= 0):
+                t = sp / (sp - sq)
+                out.append((p[0] + t * (q[0] - p[0]), p[1] + t * (q[1] - p[1])))
+            if sq >= 0:
+                out.append(q)
+            p, sp = q, sq
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
+def _clip_convex_many(subject: np.ndarray, convex: np.ndarray) -> np.ndarray:
+    """``clip_convex`` vectorized over the subject's vertices (long outlines)."""
+    out = subject
+    n = len(convex)
+    for i in range(n):
+        if len(out) == 0:
+            break
+        a, b = convex[i], convex[(i + 1) % n]
+        e = b - a
+        side = e[0] * (out[:, 1] - a[1]) - e[1] * (out[:, 0] - a[0])  # >= 0: inside
+        before = np.arange(-1, len(out) - 1)
+        prev_side, prev = side[before], out[before]
+        inside = side >= 0
+        crosses = inside != (prev_side >= 0)
+        t = np.zeros(len(out))
+        t[crosses] = prev_side[crosses] / (prev_side[crosses] - side[crosses])
+        # Per vertex, in order: the crossing into or out of the half-plane, then the vertex.
+        points = np.empty((2 * len(out), 2))
+        points[0::2] = prev + t[:, None] * (out - prev)
+        points[1::2] = out
+        keep = np.empty(2 * len(out), dtype=bool)
+        keep[0::2] = crosses
+        keep[1::2] = inside
+        out = points[keep]
+    return out
+
+
+def overlap_area(subject: np.ndarray, pieces: list[np.ndarray]) -> tuple[float, list[np.ndarray]]:
+    """Area of ``subject`` inside the union of disjoint convex ``pieces``, and the overlaps.
+
+    Parameters
+    ----------
+    subject : ndarray, shape (k, 2)
+        Any simple polygon.
+    pieces : list of ndarray
+        Disjoint convex counter-clockwise polygons (``merge_convex``).
+
+    Returns
+    -------
+    area : float
+        The overlap area (square units).
+    parts : list of ndarray
+        The non-empty clipped polygons, one per overlapping piece.
+
+    >>> overlap_area(rect_polygon(0, 0, 2, 2), [rect_polygon(1, 1, 2, 2), rect_polygon(-1, -1, 1.5, 1.5)])[0]
+    1.25
+    """
+    total, parts = 0.0, []
+    if len(subject) < 3:
+        return total, parts
+    lo, hi = subject.min(axis=0), subject.max(axis=0)
+    for piece in pieces:
+        if np.any(piece.min(axis=0) > hi) or np.any(piece.max(axis=0) < lo):
+            continue
+        part = clip_convex(subject, piece)
+        if len(part) >= 3:
+            total += polygon_area(part)
+            parts.append(part)
+    return total, parts
+
+
+def inset_polygon(polygon: np.ndarray, d: float) -> np.ndarray:
+    """A counter-clockwise polygon with every edge moved inward by ``d``.
+
+    Vertices move along the bisectors; sharp corners are clamped (a corner moves at most
+    ``d / 0.2``). Drawing the inset polygon with ``cv2.fillPoly``, which fills every pixel
+    an edge touches, leaves the pixel count equal to the area (a 85 x 80 mm block: 6966
+    px without, 6800 with, at 1 px/mm).
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (k, 2)
+        Counter-clockwise vertices.
+    d : float
+        Inward offset (the polygon's unit); negative grows it.
+
+    >>> inset_polygon(rect_polygon(0, 0, 4, 2), 0.5).tolist()
+    [[0.5, 0.5], [3.5, 0.5], [3.5, 1.5], [0.5, 1.5]]
+    """
+    e = np.empty_like(polygon)
+    e[:-1] = polygon[1:] - polygon[:-1]
+    e[-1] = polygon[0] - polygon[-1]
+    length = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2)
+    length[length == 0] = 1.0
+    n = np.empty_like(e)  # inward (left) unit normals
+    n[:, 0] = -e[:, 1] / length
+    n[:, 1] = e[:, 0] / length
+    before = np.empty_like(n)
+    before[1:] = n[:-1]
+    before[0] = n[-1]
+    cos = n[:, 0] * before[:, 0] + n[:, 1] * before[:, 1]
+    return polygon + (n + before) * (d / np.maximum(1.0 + cos, 0.2))[:, None]
+
+
+def resample_polygon(polygon: np.ndarray, step: float) -> np.ndarray:
+    """The polygon's outline with a vertex at least every ``step``.
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (k, 2)
+        Vertices in order; the original vertices are kept.
+    step : float
+        Longest edge of the result (the polygon's unit).
+
+    >>> resample_polygon(rect_polygon(0, 0, 2, 1), 1.0).tolist()
+    [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [0.0, 1.0]]
+    """
+    out = []
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
+        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
+        out.append(a + (np.arange(n)[:, None] / n) * (b - a))
+    return np.concatenate(out)
 
 
 def rect_polygon(x0: float, y0: float, width: float, height: float) -> np.ndarray:

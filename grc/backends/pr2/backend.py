@@ -2,7 +2,7 @@
 
 The robot is reached through a rosbridge v2 WebSocket server with roslibpy (pure Python;
 no local ROS install; ROS 1 and ROS 2 robots alike). roslibpy is imported only when a
-``PR2Backend`` is made; the plane <-> gripper mapping lives in ``pr2_config``.
+``PR2Backend`` is made; the plane <-> gripper mapping lives in ``mapping``.
 
 What flows where
 ----------------
@@ -29,7 +29,6 @@ the last move was reached, so a frame never shows the scene from before the move
 from __future__ import annotations
 
 import atexit
-import base64
 import functools
 import logging
 import math
@@ -41,18 +40,21 @@ from typing import Any
 
 import numpy as np
 
-from grc.core.frame import Frame
-from grc.backends.pr2.settings import (
-    PlaneMapping,
-    PlaneReading,
-    PR2Settings,
-    matrix_to_quat,
-    pose_error,
-    transform,
+from grc.backends.pr2.mapping import PlaneMapping, PlaneReading, pose_error
+from grc.backends.pr2.messages import (
+    COMPRESSED_IMAGE,
+    JOINT_STATE,
+    POSE_STAMPED,
+    TF_MESSAGE,
+    decode_image,
+    pose_stamped,
+    stamp_seconds,
 )
-from grc.core.frame import Calibration
-from grc.core.settings import FieldError, with_overrides
+from grc.backends.pr2.settings import PR2Settings
+from grc.backends.pr2.tf import TFBuffer
 from grc.core.errors import BackendError, GrcError
+from grc.core.frame import Calibration, Frame
+from grc.core.settings import FieldError, with_overrides
 
 LOG = logging.getLogger(__name__)
 
@@ -60,182 +62,7 @@ LOG = logging.getLogger(__name__)
 # closed (Twisted's reactor cannot be restarted), so one process can make many backends.
 TRANSPORT = "asyncio"
 
-POSE_STAMPED = "geometry_msgs/PoseStamped"
-TF_MESSAGE = "tf2_msgs/TFMessage"
-JOINT_STATE = "sensor_msgs/JointState"
-COMPRESSED_IMAGE = "sensor_msgs/CompressedImage"
-
-_MAX_TF_DEPTH = 64  # longest frame chain followed (the PR2's arm chain is about 12)
 _POLL = 0.05  # s, longest single wait on the condition variable
-
-
-# ------------------------------------------------------------------ message helpers (pure)
-
-
-def stamp_seconds(stamp: Any) -> float | None:
-    """Seconds of a ROS 1 (``secs``/``nsecs``) or ROS 2 (``sec``/``nanosec``) stamp.
-
-    >>> stamp_seconds({"secs": 2, "nsecs": 500000000}), stamp_seconds({"sec": 1, "nanosec": 0})
-    (2.5, 1.0)
-    """
-    if not isinstance(stamp, dict):
-        return None
-    secs = stamp.get("secs", stamp.get("sec"))
-    nsecs = stamp.get("nsecs", stamp.get("nanosec", 0))
-    if not isinstance(secs, (int, float)) or not isinstance(nsecs, (int, float)):
-        return None
-    return float(secs) + float(nsecs) * 1e-9
-
-
-def header(frame_id: str, t: float, seq: int, ros_version: int = 1) -> dict:
-    """A ``std_msgs/Header`` for time ``t`` (s since the epoch) in the given ROS flavour."""
-    secs = int(math.floor(t))
-    nsecs = min(int(round((t - secs) * 1e9)), 999_999_999)
-    if ros_version == 2:
-        return {"stamp": {"sec": secs, "nanosec": nsecs}, "frame_id": frame_id}
-    return {"seq": int(seq), "stamp": {"secs": secs, "nsecs": nsecs}, "frame_id": frame_id}
-
-
-def pose_stamped(base_tool: np.ndarray, frame_id: str, t: float, seq: int, ros_version: int = 1) -> dict:
-    """A ``geometry_msgs/PoseStamped`` of the transform ``base_tool`` (4, 4)."""
-    p = base_tool[:3, 3]
-    q = matrix_to_quat(base_tool[:3, :3])
-    return {
-        "header": header(frame_id, t, seq, ros_version),
-        "pose": {
-            "position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
-            "orientation": {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])},
-        },
-    }
-
-
-def _vector(d: Any, keys: str) -> list[float]:
-    if not isinstance(d, dict):
-        raise ValueError(f"expected a mapping with {', '.join(keys)}, got {type(d).__name__}")
-    out = []
-    for k in keys:
-        v = d.get(k)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ValueError(f"field {k!r} must be a finite number, got {v!r}")
-        out.append(float(v))
-    return out
-
-
-def pose_matrix(pose: Any) -> np.ndarray:
-    """``(4, 4)`` of a ``geometry_msgs/Pose`` (``position``, ``orientation``). Raises ValueError."""
-    if not isinstance(pose, dict):
-        raise ValueError("pose must be a mapping with position and orientation")
-    position = _vector(pose.get("position"), "xyz")
-    q = _vector(pose.get("orientation"), "xyzw")
-    if np.linalg.norm(q) < 1e-9:
-        raise ValueError("orientation is a zero quaternion")
-    return transform(position, q)
-
-
-def transform_matrix(tf: Any) -> np.ndarray:
-    """``(4, 4)`` of a ``geometry_msgs/Transform`` (``translation``, ``rotation``). Raises ValueError."""
-    if not isinstance(tf, dict):
-        raise ValueError("transform must be a mapping with translation and rotation")
-    q = _vector(tf.get("rotation"), "xyzw")
-    if np.linalg.norm(q) < 1e-9:
-        raise ValueError("rotation is a zero quaternion")
-    return transform(_vector(tf.get("translation"), "xyz"), q)
-
-
-def image_bytes(data: Any) -> bytes:
-    """The bytes of a ``uint8[]`` field as rosbridge sends it: base64 text or a list of ints."""
-    if isinstance(data, str):
-        return base64.b64decode(data, validate=False)
-    if isinstance(data, (list, tuple)):
-        return bytes(data)
-    raise ValueError(f"image data must be base64 text or a list of bytes, got {type(data).__name__}")
-
-
-def decode_image(data: Any) -> np.ndarray:
-    """Decode a ``sensor_msgs/CompressedImage`` ``data`` field to ``(h, w, 3)`` uint8 BGR."""
-    import cv2
-
-    raw = np.frombuffer(image_bytes(data), dtype=np.uint8)
-    image = cv2.imdecode(raw, cv2.IMREAD_COLOR) if raw.size else None
-    if image is None:
-        raise ValueError("not a JPEG or PNG image OpenCV can decode")
-    return image
-
-
-class TFBuffer:
-    """The newest transform of every parent -> child edge, composed on demand.
-
-    Frame names are compared without a leading ``/`` (ROS 1 tf allowed one). Each
-    dynamic edge remembers when it was received (``time.monotonic()``); static edges never
-    go stale. Not thread-safe: the backend guards it with its lock.
-    """
-
-    def __init__(self):
-        self._edges: dict[str, tuple[str, np.ndarray, float | None]] = {}
-
-    @staticmethod
-    def _name(frame: str) -> str:
-        return frame.lstrip("/")
-
-    def update(self, message: Any, received: float, static: bool = False) -> int:
-        """Add the transforms of a ``tf2_msgs/TFMessage``; returns how many were valid."""
-        count = 0
-        transforms = message.get("transforms") if isinstance(message, dict) else None
-        for t in transforms if isinstance(transforms, list) else []:
-            try:
-                parent = self._name(t["header"]["frame_id"])
-                child = self._name(t["child_frame_id"])
-                matrix = transform_matrix(t["transform"])
-            except (KeyError, TypeError, ValueError) as e:
-                LOG.debug("skipping a malformed transform: %s", e)
-                continue
-            if parent and child and parent != child:
-                self._edges[child] = (parent, matrix, None if static else received)
-                count += 1
-        return count
-
-    def _to_root(self, frame: str) -> tuple[list[str], np.ndarray, float]:
-        """Ancestors of ``frame`` (itself first), ``T_root_frame`` and its oldest receipt."""
-        chain, t, oldest = [frame], np.eye(4), math.inf
-        while frame in self._edges and len(chain) <= _MAX_TF_DEPTH:
-            parent, matrix, received = self._edges[frame]
-            if parent in chain:
-                break  # a cycle: stop at the repeated frame
-            t = matrix @ t
-            if received is not None:
-                oldest = min(oldest, received)
-            chain.append(parent)
-            frame = parent
-        return chain, t, oldest
-
-    def lookup(self, parent: str, child: str) -> tuple[np.ndarray, float] | None:
-        """``(T_parent_child, oldest receipt of a dynamic edge used)`` or None if unconnected."""
-        parent, child = self._name(parent), self._name(child)
-        up_child, t_root_child, old_child = self._to_root(child)
-        up_parent, t_root_parent, old_parent = self._to_root(parent)
-        if up_child[-1] != up_parent[-1]:
-            return None
-        # Compose through the lowest common ancestor so unrelated edges do not age the pose.
-        common = next(f for f in up_child if f in up_parent)
-        t_c, old_c = self._partial(child, common)
-        t_p, old_p = self._partial(parent, common)
-        return np.linalg.inv(t_p) @ t_c, min(old_c, old_p)
-
-    def _partial(self, frame: str, ancestor: str) -> tuple[np.ndarray, float]:
-        t, oldest = np.eye(4), math.inf
-        for _ in range(_MAX_TF_DEPTH):
-            if frame == ancestor:
-                break
-            parent, matrix, received = self._edges[frame]
-            t = matrix @ t
-            if received is not None:
-                oldest = min(oldest, received)
-            frame = parent
-        return t, oldest
-
-    def frames(self) -> list[str]:
-        """Every frame name seen, sorted."""
-        return sorted(set(self._edges) | {p for p, _, _ in self._edges.values()})
 
 
 @dataclass(frozen=True)

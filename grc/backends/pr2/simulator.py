@@ -52,15 +52,10 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from grc.backends.pr2.backend import (
-    COMPRESSED_IMAGE,
-    JOINT_STATE,
-    POSE_STAMPED,
-    TF_MESSAGE,
-    header,
-    pose_matrix,
-)
-from grc.backends.pr2.settings import PR2Settings, PlaneMapping, invert, matrix_to_quat, pose_error, transform
+from grc.backends.pr2.mapping import PlaneMapping, pose_error
+from grc.backends.pr2.messages import COMPRESSED_IMAGE, JOINT_STATE, POSE_STAMPED, TF_MESSAGE, header, pose_matrix
+from grc.backends.pr2.settings import PR2Settings
+from grc.backends.pr2.tf import invert, matrix_to_quat, transform
 from grc.core.errors import BackendError, GrcError
 
 LOG = logging.getLogger(__name__)

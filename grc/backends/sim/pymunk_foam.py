@@ -1,0 +1,281 @@
+"""Dynamic foam: the lattice as pymunk particles and damped springs (``model: pymunk``).
+
+The design card's choice: particles with mass, damped springs, the robot a kinematic
+body of convex pieces with rounded corners. ``move`` drives it along the straight line in
+``(x, y, theta)`` at a bounded speed, one step at a time, then lets the foam settle.
+Particles collide with the robot only. pymunk runs in mm and s, single-threaded
+(threaded spaces are not deterministic), blocks the robot does not touch asleep. The glue
+(``reseat``) keeps particles from being ploughed along ahead of a face. Guards stop the
+backend with ``BackendError`` naming the reason (the executor logs the run as aborted): a
+body faster than ``max_particle_speed`` (an explosion), a particle further than
+``max_displacement`` from rest, a fold left in a block the robot has left, a particle
+centre inside the robot (tunnelling: the lattice was crushed, one-sided penetration well
+beyond 2 cm).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from grc.backends.sim.lattice import (
+    ANCHOR_DAMPING_PER_MM2,
+    ANCHOR_K_PER_MM2,
+    K_SHEAR,
+    K_STRUCTURAL,
+    MASS_PER_MM2,
+    MM_PER_M,
+    SPRING_DAMPING,
+    Foam,
+    check_displacement,
+)
+from grc.backends.sim.settings import SimSettings
+from grc.core.errors import BackendError
+from grc.core.geometry import nearest_on_boundary, points_in_polygon, transform_points, triangle_areas
+
+SPACE_DAMPING = 1e-6  # velocity fraction kept after one second of free motion
+_ROBOT, _CONTACT = 1, 2  # collision categories: particles collide with the robot only
+
+
+class PymunkFoam:
+    """Dynamic foam: pymunk particles and damped springs; the robot a kinematic body.
+
+    Raises ``BackendError`` (without the time; the backend adds it) when a guard fires.
+    """
+
+    def __init__(self, settings: SimSettings, foam: Foam, spacing: float, radius: float, dt: float,
+                 body: np.ndarray, pieces: list[np.ndarray]):
+        self.s, self.foam, self.spacing, self.radius, self.dt = settings, foam, spacing, radius, dt
+        self.body, self.pieces = body, pieces
+        self.reach = float(np.max(np.linalg.norm(body, axis=1)))
+        self.speed_limit = settings.max_particle_speed * MM_PER_M
+        self.space: pymunk.Space | None = None
+
+    # ---------------------------------------------------------------- build
+
+    def reset(self, start: np.ndarray) -> float:
+        """Build the space at rest with the robot at ``start`` (mm, mm, rad); settle.
+        Returns the simulated time spent, s."""
+        s, foam = self.s, self.foam
+        space = pymunk.Space()  # single-threaded: Space(threaded=True) is not deterministic
+        space.iterations = s.iterations
+        space.gravity = (0.0, 0.0)
+        space.damping = SPACE_DAMPING
+        if s.sleeping:
+            space.sleep_time_threshold = s.sleep_time
+            space.idle_speed_threshold = s.settle_speed * MM_PER_M
+        area = self.spacing**2
+        bodies = []
+        for p in foam.rest:
+            body = pymunk.Body(MASS_PER_MM2 * area, math.inf)  # particles never spin
+            body.position = (float(p[0]), float(p[1]))
+            shape = pymunk.Circle(body, self.radius)
+            shape.filter = pymunk.ShapeFilter(categories=_CONTACT, mask=_ROBOT)
+            shape.friction = s.friction
+            shape.elasticity = 0.0
+            space.add(body, shape)
+            bodies.append(body)
+        k_anchor = ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]
+        c_anchor = ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]
+        for i, body in enumerate(bodies):
+            rest = (float(foam.rest[i, 0]), float(foam.rest[i, 1]))
+            anchor = pymunk.DampedSpring(body, space.static_body, (0, 0), rest, 0.0, float(k_anchor[i]), float(c_anchor[i]))
+            space.add(anchor)
+        for pairs, k in ((foam.structural, K_STRUCTURAL), (foam.shear, K_SHEAR)):
+            for i, j in pairs:
+                b = foam.block[i]
+                length = float(np.linalg.norm(foam.rest[i] - foam.rest[j]))
+                space.add(pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length,
+                                              k * foam.stiffness[b], SPRING_DAMPING * foam.damping[b]))
+        robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        robot.position = (float(start[0]), float(start[1]))
+        robot.angle = float(start[2])
+        space.add(robot)
+        for piece in self.pieces:
+            shape = pymunk.Poly(robot, [tuple(map(float, v)) for v in piece])
+            shape.filter = pymunk.ShapeFilter(categories=_ROBOT, mask=_CONTACT)
+            shape.friction = 1.0  # the pair's friction is the product: settings.friction
+            shape.elasticity = 0.0
+            space.add(shape)
+        self.space, self.robot, self.bodies = space, robot, bodies
+        self.index = {body.id: i for i, body in enumerate(bodies)}
+        self.ids: tuple[bytes, np.ndarray] | None = None
+        self.buffer = pymunk.batch.Buffer()
+        if s.sleeping:
+            # Every block starts asleep, one sleep group per block; contact wakes it.
+            for sl in foam.slices:
+                members = bodies[sl]
+                if members:
+                    members[0].sleep()
+                    for m in members[1:]:
+                        m.sleep_with_group(members[0])
+        return self._settle() * self.dt
+
+    # ---------------------------------------------------------------- state
+
+    def pose(self) -> np.ndarray:
+        """Robot pose ``[x mm, y mm, theta rad]`` (theta continuous, not wrapped)."""
+        return np.array([self.robot.position.x, self.robot.position.y, self.robot.angle])
+
+    def positions(self) -> np.ndarray:
+        """Particle positions ``(n, 2)``, mm, in lattice order (batch read, mapped by id)."""
+        buf = self.buffer
+        buf.clear()
+        fields = pymunk.batch.BodyFields.BODY_ID | pymunk.batch.BodyFields.POSITION
+        pymunk.batch.get_space_bodies(self.space, fields, buf)
+        ids = bytes(memoryview(buf.int_buf()))
+        xy = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 2)
+        if self.ids is None or self.ids[0] != ids:  # the order changes when blocks sleep or wake
+            order = memoryview(buf.int_buf()).cast("P").tolist()
+            rows = np.array([self.index.get(i, -1) for i in order], dtype=np.int64)
+            self.ids = (ids, rows)
+        rows = self.ids[1]
+        out = np.empty_like(self.foam.rest)
+        mine = rows >= 0
+        out[rows[mine]] = xy[mine]
+        return out
+
+    # ---------------------------------------------------------------- motion
+
+    def move(self, goal: np.ndarray, turn: float, steps: int) -> float:
+        """Drive the robot by ``turn`` (rad) to ``goal`` (mm) in ``steps`` physics steps,
+        then settle. Returns the simulated time spent, s."""
+        s, body = self.s, self.robot
+        start = np.array([body.position.x, body.position.y])
+        velocity = (goal - start) / (steps * self.dt)
+        spin = turn / (steps * self.dt)
+        angle0 = body.angle
+        travel = max(float(np.linalg.norm(velocity)), abs(spin) * self.reach) * self.dt  # mm per step
+        every = max(1, int(0.5 * self.spacing / max(travel, 1e-9)))
+        for k in range(steps):
+            body.velocity = (float(velocity[0]), float(velocity[1]))
+            body.angular_velocity = spin
+            self._step()
+            if s.reseat and (k + 1) % every == 0 and k + 1 < steps:
+                self._reseat()
+        body.velocity = (0.0, 0.0)
+        body.angular_velocity = 0.0
+        body.position = (float(goal[0]), float(goal[1]))  # exact: no drift from integration
+        body.angle = angle0 + turn
+        self.space.reindex_shapes_for_body(body)
+        settle = 0
+        if s.reseat:
+            self._reseat()
+        settle += self._settle()
+        if s.reseat and self._reseat():
+            settle += self._settle()
+        self._check()
+        return (steps + settle) * self.dt
+
+    def _step(self) -> float:
+        """One physics step; returns the fastest body's speed, mm/s (explosion guard)."""
+        self.space.step(self.dt)
+        buf = self.buffer
+        buf.clear()
+        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.VELOCITY, buf)
+        v = np.frombuffer(buf.float_buf(), dtype=np.float64)
+        speed = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
+        if not speed < self.speed_limit:  # also catches NaN
+            raise BackendError(
+                f"the simulation exploded: a body moved at {speed / MM_PER_M:.3g} m/s "
+                f"(max_particle_speed {self.s.max_particle_speed} m/s)"
+            )
+        return speed
+
+    def _settle(self) -> int:
+        """Step until every body is slower than ``settle_speed``, for at most
+        ``settle_time``. Returns the steps taken."""
+        settled = self.s.settle_speed * MM_PER_M
+        limit = int(math.ceil(self.s.settle_time / self.dt))
+        for k in range(limit):
+            if self._step() < settled:
+                return k + 1
+        return limit
+
+    def _reseat(self) -> int:
+        """The glue (``SimSettings.reseat``); returns how many particles were put back.
+
+        A particle whose rest position the robot covers belongs at the robot surface
+        point nearest that rest position, one contact radius out. Physics can carry it
+        elsewhere: ahead of a face that moves along a wall it penetrates (ploughing).
+        One further than half a spacing from that place is put there, at rest. A
+        particle whose centre the robot swallowed (pulled in round a corner by the
+        lattice) is pushed out to the nearest surface point.
+        """
+        foam, r = self.foam, self.radius
+        body = transform_points(self.pose(), self.body)
+        lo, hi = body.min(axis=0) - r, body.max(axis=0) + r
+        pos = self.positions()
+        moves: list[tuple[int, np.ndarray]] = []
+        cand = np.flatnonzero(np.all((foam.rest >= lo) & (foam.rest <= hi), axis=1))
+        if len(cand):
+            rest = foam.rest[cand]
+            dist, near = nearest_on_boundary(rest, body)
+            inside = points_in_polygon(rest, body)
+            covered = (inside | (dist < r)) & (dist > 1e-9)
+            cand, rest, dist, near, inside = cand[covered], rest[covered], dist[covered], near[covered], inside[covered]
+            outward = np.where(inside[:, None], near - rest, rest - near) / dist[:, None] if len(cand) else rest
+            target = near + r * outward
+            astray = np.linalg.norm(pos[cand] - target, axis=1) > 0.5 * self.spacing
+            moves += list(zip(cand[astray], target[astray]))
+        now = np.flatnonzero(np.all((pos >= lo) & (pos <= hi), axis=1))
+        if len(now):
+            swallowed = now[points_in_polygon(pos[now], body)]
+            if len(swallowed):
+                d, q = nearest_on_boundary(pos[swallowed], body)
+                out = (q - pos[swallowed]) / np.maximum(d, 1e-9)[:, None]
+                moves += list(zip(swallowed, q + r * out))
+        for i, p in moves:
+            b = self.bodies[i]
+            b.position = (float(p[0]), float(p[1]))
+            b.velocity = (0.0, 0.0)
+        return len(moves)
+
+    # ---------------------------------------------------------------- guards
+
+    def _check(self) -> None:
+        """Displacement, fold and tunnelling guards after a move (see ``SimSettings``)."""
+        s, foam = self.s, self.foam
+        if not len(foam.rest):
+            return
+        pos = self.positions()
+        if not np.all(np.isfinite(pos)):
+            raise BackendError("the simulation exploded: particle positions are not finite")
+        check_displacement(pos, foam, s.max_displacement)
+        body = transform_points(self.pose(), self.body)
+        if s.fold_check and len(foam.triangles):
+            inverted = triangle_areas(pos, foam.triangles) <= 0.0
+            if inverted.any():
+                folded = set(foam.block[foam.triangles[inverted, 0]].tolist()) - self._touched(pos, body)
+                if folded:
+                    names = ", ".join(foam.names[b] for b in sorted(folded))
+                    raise BackendError(
+                        f"the foam stayed folded in block(s) {names} after the robot left "
+                        f"({int(inverted.sum())} lattice triangles inverted): the push was too deep"
+                    )
+        lo, hi = body.min(axis=0), body.max(axis=0)
+        near = np.flatnonzero(np.all((pos >= lo) & (pos <= hi), axis=1))
+        if len(near):
+            inside = points_in_polygon(pos[near], body)
+            if inside.any():
+                i = near[np.flatnonzero(inside)[0]]
+                raise BackendError(
+                    f"a particle of block {foam.names[foam.block[i]]!r} tunnelled into the robot "
+                    "(the lattice is crushed: the push is too deep for the pymunk foam; "
+                    "backend.sim.model: quasistatic cannot tunnel)"
+                )
+
+    def _touched(self, pos: np.ndarray, body: np.ndarray) -> set[int]:
+        """Blocks with a particle in contact with (or inside) the robot outline ``body``."""
+        reach = self.radius + 1.0
+        lo, hi = body.min(axis=0) - reach, body.max(axis=0) + reach
+        near = np.flatnonzero(np.all((pos >= lo) & (pos <= hi), axis=1))
+        if not len(near):
+            return set()
+        dist, _ = nearest_on_boundary(pos[near], body)
+        touching = (dist < reach) | points_in_polygon(pos[near], body)
+        return set(self.foam.block[near[touching]].tolist())
+
