@@ -212,13 +212,43 @@ def test_camera_noise_is_gaussian_and_seeded():
     assert np.array_equal(a, backend.reset(1).image)
 
 
-def test_rigid_obstacles_are_drawn_and_their_overlap_reported():
+def test_rigid_obstacles_are_drawn_and_touching_one_is_allowed():
     scenario = make_scenario({"rock": [0.11, 0.10, 0.05, 0.05]}, [0.12, 0.03, 0.0], **QUIET)
     backend = SimBackend(scenario)
     frame = backend.reset(0)
     assert (frame.image[120, 130] == [112, 112, 112]).all()
-    backend.move_to(np.array([0.12, 0.06, 0.0]))  # the top edge enters the rock by 20 mm
-    assert backend.capture().truth["rigid_penetration_mm2"] == pytest.approx(20 * 35, rel=1e-6)
+    backend.move_to(np.array([0.12, 0.04, 0.0]))  # the top edge reaches the rock's face
+    assert backend.capture().truth["rigid_penetration_mm2"] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_driving_into_a_rigid_obstacle_aborts_naming_it(model):
+    # Today's bug: the sim reported 700 mm^2 of rigid overlap and carried on (cost 0).
+    scenario = make_scenario({"rock": [0.11, 0.10, 0.05, 0.05]}, [0.12, 0.03, 0.0], model=model, **QUIET)
+    backend = SimBackend(scenario)
+    backend.reset(0)
+    with pytest.raises(BackendError, match=r"rigid obstacle 'rock'"):
+        backend.move_to(np.array([0.12, 0.06, 0.0]))  # the top edge would enter the rock by 20 mm
+    with pytest.raises(BackendError, match="reset"):
+        backend.capture()  # the backend stopped; an execution cannot go on
+    assert np.allclose(backend.reset(0).pose, [0.12, 0.03, 0.0])
+
+
+def test_a_move_through_a_thin_rigid_wall_is_caught_on_the_way():
+    # Start and goal are both clear of the 2 mm wall; the straight path crosses it.
+    scenario = make_scenario({"rock_wall": [0.02, 0.12, 0.20, 0.002]}, [0.12, 0.03, 0.0], **QUIET)
+    backend = SimBackend(scenario)
+    backend.reset(0)
+    with pytest.raises(BackendError, match=r"rigid obstacle 'rock_wall'"):
+        backend.move_to(np.array([0.12, 0.20, 0.0]))
+
+
+@pytest.mark.parametrize("x", [0.62, 3.0, 1e6])
+def test_a_target_off_the_map_is_refused_at_once(x):
+    backend = SimBackend(passage(**QUIET))
+    backend.reset(0)
+    with pytest.raises(BackendError, match="off the"):
+        backend.move_to(np.array([x, 0.025, 0.0]))  # 1e6 m would be ~1e10 physics steps
 
 
 # --------------------------------------------------------------------------- physics
@@ -387,19 +417,22 @@ class _Faulty:
 
     name = "faulty"
 
-    def __init__(self, *, dtype=np.uint8, drift=0.0, random=False, miss=0.0):
+    def __init__(self, *, dtype=np.uint8, drift=0.0, random=False, miss=0.0, seeded=True):
         self.calibration = Calibration.scaled(1000.0, (0.24, 0.26))
-        self.dtype, self.drift, self.random, self.miss = dtype, drift, random, miss
+        self.dtype, self.drift, self.random, self.miss, self.seeded = dtype, drift, random, miss, seeded
         self.pose = np.zeros(3)
         self.calls = 0
+        self.seed = 0
 
     def reset(self, seed):
         self.pose = np.array([0.12, 0.025, 0.0])
         self.calls += 1
+        self.seed = seed if self.seeded else 0
         return self.capture()
 
     def capture(self):
         image = np.zeros((260, 240, 3), dtype=self.dtype)
+        image[1, 1] = self.seed % 256  # the seed shows (a noise draw, say)
         if self.random:
             image[0, 0] = self.calls % 256
         return Frame(image, self.pose.copy(), 0.0, {})
@@ -419,6 +452,7 @@ class _Faulty:
         ({"random": True}, "not deterministic"),
         ({"miss": 0.02}, "further than"),
         ({"drift": 1e-4}, "not deterministic"),
+        ({"seeded": False}, "the seed is ignored"),
     ],
 )
 def test_check_backend_finds_faults(fault, message):

@@ -9,7 +9,9 @@ do)::
 
 It drives the robot a few millimetres from the start pose and back, and closes the
 backend at the end. A real robot is not bit-for-bit repeatable: pass
-``deterministic=False`` to skip that check.
+``deterministic=False`` to skip the determinism checks: one seed gives one outcome, and
+(as Gymnasium's checker asks) a different seed gives a different one, or the seed is
+ignored.
 """
 
 from __future__ import annotations
@@ -50,7 +52,8 @@ def check_backend(
     position_tol, angle_tol : float
         How close (m, rad) a reached pose must be to its command.
     deterministic : bool
-        Whether two resets with one seed must give identical frames and poses.
+        Whether two resets with one seed must give identical frames and poses, and a
+        reset with another seed (``seed + 1``) a different first frame or reached poses.
 
     Returns
     -------
@@ -104,6 +107,17 @@ def check_backend(
                     problems.append("not deterministic: one seed, same commands, different reached poses")
                 if any(not np.array_equal(a, b) for a, b in zip(run1[1], run2[1])):
                     problems.append("not deterministic: one seed, same commands, different frames")
+        other = _call(problems, "reset(another seed)", backend.reset, seed + 1)
+        if other is not None and isinstance(other.image, np.ndarray) and isinstance(first.image, np.ndarray):
+            run3 = _moves([], backend, commands, calibration, position_tol, angle_tol)
+            same_frame = other.image.shape == first.image.shape and np.array_equal(other.image, first.image)
+            same_moves = run3 is not None and all(
+                np.array_equal(a, b) for a, b in zip(run1[0] + run1[1], run3[0] + run3[1])
+            )
+            if same_frame and same_moves:
+                problems.append(
+                    f"the seed is ignored: reset({seed}) and reset({seed + 1}) gave the same frames and reached poses"
+                )
 
     for attempt in ("close()", "a second close()"):
         _call(problems, attempt, backend.close)

@@ -10,7 +10,12 @@
 - ``camera``: the frame the controller sees.
 
 Rigid obstacles have no physics (the robot is held by the PR2 and would not stop): they
-are drawn, and the overlap is reported as ``Frame.truth["rigid_penetration_mm2"]``.
+are drawn, and the overlap is reported as ``Frame.truth["rigid_penetration_mm2"]``. A move
+whose straight-line path makes the footprint overlap a rigid obstacle by more than
+``RIGID_TOLERANCE_MM2`` raises ``BackendError`` naming the obstacle before the robot
+moves (the held body would stop at the wall, the PR2 fault): a robot that drives into a
+wall never reports success. So does a target further off the map than the robot is
+large (bounded work per move: the longest move crosses the map).
 
 The reached pose is the command plus the seeded actuator error (``actuator_noise_std``,
 ``actuator_bias``); ``move_to`` returns it and ``Frame.pose`` reports it.
@@ -76,6 +81,8 @@ from grc.core.geometry import (
 )
 from grc.core.settings import FieldError, with_overrides
 
+RIGID_TOLERANCE_MM2 = 1.0  # footprint overlap with a rigid obstacle tolerated (grazing), mm^2
+RIGID_SAMPLE_MM = 2.0  # the path is checked at least every 2 mm of any footprint point's travel
 
 # --------------------------------------------------------------------------------------
 # The robot body's convex pieces
@@ -218,7 +225,7 @@ class SimBackend:
         body_mm = counter_clockwise(rounded * MM_PER_M)  # the physical (and drawn) outline
         self._truth_pieces = convex_pieces(footprint_mm)
         self._truth_samples = np.concatenate([sample_polygon(footprint_mm, 3.0), footprint_mm])
-        reach = float(np.max(np.linalg.norm(body_mm, axis=1)))
+        reach = self._reach = float(np.max(np.linalg.norm(body_mm, axis=1)))
         self._max_speed = s.max_speed * MM_PER_M
         self._max_turn = min(s.max_turn_rate, self._max_speed / max(reach, 1e-9))
         rigid = list(world.rigid_blocks())
@@ -280,6 +287,7 @@ class SimBackend:
         current = self._engine.pose()
         goal = target[:2] * MM_PER_M
         turn = float(wrap_angle(target[2] - current[2]))
+        self._check_path(current, goal, turn)
         duration = max(float(np.linalg.norm(goal - current[:2])) / self._max_speed, abs(turn) / self._max_turn)
         steps = max(1, int(math.ceil(duration / self.dt - 1e-9)))
         self._guarded(self._engine.move, goal, turn, steps)
@@ -304,6 +312,34 @@ class SimBackend:
         except BackendError as e:
             self._ready = False  # the state is no longer trustworthy; reset() rebuilds it
             raise BackendError(f"sim: {e} (t = {self._t:.3f} s)") from None
+
+    def _check_path(self, current: np.ndarray, goal: np.ndarray, turn: float) -> None:
+        """Refuse (``BackendError``, backend stopped) a move off the map or into a rigid
+        obstacle, sampled along the straight line in ``(x, y, theta)``; mm, rad."""
+        world = self.scenario.real
+        w, h, margin = world.width * MM_PER_M, world.height * MM_PER_M, self._reach
+        if not (-margin <= goal[0] <= w + margin and -margin <= goal[1] <= h + margin):
+            self._ready = False
+            raise BackendError(
+                f"sim: move_to target ({goal[0] / MM_PER_M:.4g}, {goal[1] / MM_PER_M:.4g}) m is off the "
+                f"{world.width:g} x {world.height:g} m map"
+            )
+        if not self._rigid:
+            return
+        travel = max(float(np.linalg.norm(goal - current[:2])), abs(turn) * self._reach)
+        n = max(1, int(math.ceil(travel / RIGID_SAMPLE_MM)))
+        for t in np.arange(1, n + 1) / n:
+            pose = np.array([*(current[:2] + t * (goal - current[:2])), current[2] + t * turn])
+            pieces = [transform_points(pose, p) for p in self._truth_pieces]
+            for name, poly in zip(self._rigid_names, self._rigid):
+                area = overlap_area(poly, pieces)[0]
+                if area > RIGID_TOLERANCE_MM2:
+                    self._ready = False
+                    where = [round(pose[0] / MM_PER_M, 4), round(pose[1] / MM_PER_M, 4), round(float(pose[2]), 3)]
+                    raise BackendError(
+                        f"sim: the robot drove into the rigid obstacle {name!r} ({area:.0f} mm^2 overlap at "
+                        f"{where}): a held body cannot pass a rigid block (t = {self._t:.3f} s)"
+                    )
 
     def _check_open(self) -> None:
         if self._closed:
