@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import threading
 import time
 import types
@@ -52,6 +53,7 @@ class FakeBed:
         self.pose = START.copy()
         self.resets: list[int] = []
         self.moves: list[np.ndarray] = []
+        self.moving = threading.Event()  # set when a move begins
 
     def reset(self, seed: int) -> Frame:
         self.resets.append(int(seed))
@@ -66,6 +68,7 @@ class FakeBed:
         return Frame(image, self.pose.copy(), 0.0)
 
     def move_to(self, pose) -> np.ndarray:
+        self.moving.set()
         if self.delay:
             time.sleep(self.delay)
         if self.fail:
@@ -101,9 +104,41 @@ def connect(srv, **options) -> PR2Backend:
     return PR2Backend(stand_in(srv.settings), port=srv.port, **{**FAST, **options})
 
 
-def commands_seen(srv, settle: float = 0.2) -> list[dict]:
-    time.sleep(settle)  # let anything in flight arrive
+def wait_for(condition, what: str, timeout: float = 10.0):
+    """Poll ``condition`` until it is truthy (and return it); fail after ``timeout`` s. A
+    wait on a condition with a deadline, never a pass/fail on how long something took."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+        time.sleep(0.01)
+
+
+def flush(srv, b: PR2Backend | None = None) -> None:
+    """Until the server has every message ``b`` sent: a service round trip on ``b``'s
+    connection (messages on one connection arrive in order), or, with ``b`` closed or
+    None, until the server has seen every client leave."""
+    if b is not None and not b._closed:
+        import roslibpy
+
+        roslibpy.Service(b._ros, "/rosapi/get_time", "rosapi/GetTime").call(roslibpy.ServiceRequest(), timeout=5)
+    else:
+        wait_for(lambda: not srv._clients, "the clients to disconnect")
+
+
+def commands_seen(srv, b: PR2Backend | None = None) -> list[dict]:
+    flush(srv, b)
     return [m for m in list(srv.received) if m.get("op") == "publish" and m.get("topic") == srv.settings.command_topic]
+
+
+def pose_age(b: PR2Backend) -> float:
+    """Seconds since the backend received the newest TF of the tool (inf without one)."""
+    with b._cond:
+        found = b._tf.lookup(b.settings.base_frame, b.settings.tool_frame)
+    return math.inf if found is None else time.monotonic() - found[1]
 
 
 # --------------------------------------------------------------------- mapping (pure)
@@ -257,7 +292,7 @@ def test_client_speaks_rosbridge_v2(server, bed):
         b.reset(5)
         b.move_to([0.13, 0.035, 0.1])
         b.capture()
-    time.sleep(0.2)
+    flush(server)
     messages = list(server.received)
     assert {m["op"] for m in messages} == {"advertise", "subscribe", "publish", "call_service", "unsubscribe",
                                           "unadvertise"}
@@ -293,10 +328,10 @@ def test_client_speaks_rosbridge_v2(server, bed):
 ])
 def test_unsafe_targets_are_refused_before_anything_is_sent(server, bed, target, why):
     with connect(server) as b:
-        before = len(commands_seen(server, settle=0.0))
+        before = len(commands_seen(server, b))
         with pytest.raises(BackendError, match=why):
             b.move_to(target)
-        assert len(commands_seen(server)) == before == 0
+        assert len(commands_seen(server, b)) == before == 0
         assert server.commands == [] and bed.moves == []
         assert b.move_to([0.125, 0.03, 0.1]) == pytest.approx([0.125, 0.03, 0.1])  # still usable
 
@@ -305,37 +340,38 @@ def test_a_custom_workspace_is_enforced(server):
     with connect(server, workspace=(0.1, 0.0, 0.14, 0.1)) as b:
         with pytest.raises(BackendError, match="workspace"):
             b.move_to([0.145, 0.03, 0.0])
-        assert commands_seen(server) == []
+        assert commands_seen(server, b) == []
 
 
 def test_server_death_mid_move_raises_within_the_timeout(bed):
     bed.delay = 1.0
     with running_server(backend=bed, settings=PR2Settings(), start=START) as srv:
-        b = connect(srv, move_timeout=5.0)
-        killer = threading.Timer(0.3, srv.kill)
+        b = connect(srv, move_timeout=60.0)
+        killer = threading.Thread(target=lambda: (bed.moving.wait(10), srv.kill()))  # kill mid-move
         killer.start()
-        t0 = time.monotonic()
+        # "lost the connection", not "did not reach": noticed at once, not after move_timeout.
         with pytest.raises(BackendError, match="lost the connection"):
             b.move_to([0.125, 0.03, 0.0])
-        assert time.monotonic() - t0 < 2.0  # noticed at once, not after move_timeout
         killer.join()
         with pytest.raises(BackendError, match="lost the connection"):
             b.capture()
-        t0 = time.monotonic()
         b.close()
-        assert time.monotonic() - t0 < 1.0
+        assert b._closed
 
 
 def test_server_death_between_moves(server):
     b = connect(server)
     b.move_to([0.125, 0.03, 0.0])
     server.kill()
-    t0 = time.monotonic()
-    with pytest.raises(BackendError, match="lost the connection|stopped reporting"):
-        for _ in range(20):  # the loss is noticed within a few polls at most
+
+    def refused() -> str:
+        try:
             b.move_to([0.125, 0.03, 0.0])
-            time.sleep(0.05)
-    assert time.monotonic() - t0 < 3.0
+        except BackendError as e:
+            return str(e)
+        return ""
+
+    assert re.search("lost the connection|stopped reporting", wait_for(refused, "the loss to be noticed"))
     b.close()
 
 
@@ -344,10 +380,8 @@ def test_frames_stop_and_capture_refuses(server):
         b.capture()
         server.camera_enabled = False
         b.move_to([0.125, 0.03, 0.0])
-        t0 = time.monotonic()
         with pytest.raises(BackendError, match="camera frames stopped"):
             b.capture()
-        assert 0.3 < time.monotonic() - t0 < 1.5
         server.camera_enabled = True
         assert b.capture().pose == pytest.approx([0.125, 0.03, 0.0])
 
@@ -355,21 +389,19 @@ def test_frames_stop_and_capture_refuses(server):
 def test_tf_stops_and_moves_are_refused_unsent(server):
     with connect(server) as b:
         server.tf_enabled = False
-        time.sleep(0.7)  # > stale_pose_timeout
+        wait_for(lambda: pose_age(b) > b.settings.stale_pose_timeout, "the pose to go stale")
         with pytest.raises(BackendError, match="stopped reporting its pose"):
             b.move_to([0.125, 0.03, 0.0])
-        assert commands_seen(server) == []
+        assert commands_seen(server, b) == []
 
 
 def test_a_move_that_does_not_arrive_times_out_and_holds():
     bed = FakeBed(bias=(0.01, 0.0, 0.0))  # the arm stops 1 cm short: beyond tolerance
     with running_server(backend=bed, settings=PR2Settings(), start=START) as srv:
         with connect(srv, move_timeout=0.6) as b:
-            t0 = time.monotonic()
             with pytest.raises(BackendError, match="did not reach"):
                 b.move_to([0.125, 0.03, 0.0])
-            assert 0.5 < time.monotonic() - t0 < 1.5
-            held = commands_seen(srv)[-1]["msg"]["pose"]["position"]
+            held = commands_seen(srv, b)[-1]["msg"]["pose"]["position"]
             expected = PlaneMapping(srv.settings).to_tool([0.135, 0.03, 0.0]).position
             assert [held[k] for k in "xyz"] == pytest.approx(expected, abs=1e-9)  # holds where it is
 
@@ -377,12 +409,11 @@ def test_a_move_that_does_not_arrive_times_out_and_holds():
 def test_a_robot_error_surfaces_at_once():
     bed = FakeBed(fail="the foam exploded")
     with running_server(backend=bed, settings=PR2Settings(), start=START) as srv:
-        with connect(srv, move_timeout=5.0) as b:
-            t0 = time.monotonic()
+        with connect(srv, move_timeout=60.0) as b:
+            # "refused the move", not "did not reach": surfaced at once, not after move_timeout.
             with pytest.raises(BackendError, match="refused the move.*the foam exploded"):
                 b.move_to([0.125, 0.03, 0.0])
-            assert time.monotonic() - t0 < 1.0
-            time.sleep(0.6)  # the faulted robot stops reporting
+            wait_for(lambda: pose_age(b) > b.settings.stale_pose_timeout, "the faulted robot to stop reporting")
             with pytest.raises(BackendError, match="stopped reporting.*the foam exploded"):
                 b.move_to([0.125, 0.03, 0.0])
 
@@ -396,7 +427,7 @@ def test_an_interrupt_during_a_move_holds_the_arm(server):
     b._wait_reached = interrupted
     with pytest.raises(KeyboardInterrupt):
         b.move_to([0.125, 0.03, 0.0])
-    sent = commands_seen(server)
+    sent = commands_seen(server, b)
     assert len(sent) == 2  # the command, then the hold at the measured pose
     held = sent[-1]["msg"]["pose"]["position"]
     measured = [PlaneMapping(server.settings).to_tool(p).position for p in (START, [0.125, 0.03, 0.0])]
@@ -417,10 +448,8 @@ def test_calibration_choices(server):
 
 
 def test_rosbridge_not_there():
-    t0 = time.monotonic()
     with pytest.raises(BackendError, match="cannot reach rosbridge at ws://127.0.0.1:9"):
         PR2Backend(stand_in(PR2Settings()), port=9, connection_timeout=0.5)
-    assert time.monotonic() - t0 < 2.0
 
 
 def test_reset_lifts_the_body_over_the_foam(server, bed):
@@ -433,7 +462,7 @@ def test_reset_lifts_the_body_over_the_foam(server, bed):
         assert len(bed.moves) == n_moves  # carried lifted: the bed never dragged it
         assert bed.resets == [3, 3]  # lowered at the start: the simulated bed is restored
         lifts = [PlaneMapping(server.settings).read_matrix(pose_matrix(m["msg"]["pose"])).lift
-                 for m in commands_seen(server)]
+                 for m in commands_seen(server, b)]
         assert max(lifts) == pytest.approx(b.settings.reset_lift)
 
 
@@ -442,7 +471,7 @@ def test_cost_spike_holds_and_raises(server):
         b.check_cost(49.0)
         with pytest.raises(BackendError, match="cost spike"):
             b.check_cost(51.0)
-        assert len(commands_seen(server)) == 1  # the hold
+        assert len(commands_seen(server, b)) == 1  # the hold
 
 
 def test_server_answers_raw_protocol(server):
@@ -472,6 +501,89 @@ def test_server_answers_raw_protocol(server):
         assert "not valid JSON" in json.loads(ws.recv(timeout=2.0))["msg"]
         ask(ws, {"op": "subscribe", "id": "s1", "topic": "/tf_static", "type": "tf2_msgs/TFMessage"}, "publish")
     assert server.commands == []
+
+
+def ask(ws, message, op: str, timeout: float = 5.0, accept=lambda reply: True) -> dict:
+    """Send ``message`` (a dict, or raw text) and return the first ``op`` reply ``accept`` takes."""
+    ws.send(message if isinstance(message, str) else json.dumps(message))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        reply = json.loads(ws.recv(timeout=timeout))
+        if reply["op"] == op and accept(reply):
+            return reply
+    raise AssertionError(f"no {op} reply to {str(message)[:200]}")
+
+
+def command(settings: PR2Settings, pose, ident: str = "") -> dict:
+    """A raw ``publish`` of the tool pose holding the body at plane ``pose``."""
+    tool = PlaneMapping(settings).to_tool(pose)
+    p, q = tool.position, tool.quaternion
+    msg = {"header": header(settings.base_frame, time.time(), 1),
+           "pose": {"position": dict(zip("xyz", map(float, p))), "orientation": dict(zip("xyzw", map(float, q)))}}
+    return {"op": "publish", "id": ident, "topic": settings.command_topic, "msg": msg}
+
+
+@pytest.fixture
+def quick_server():
+    from grc import scenario as scenarios
+
+    quick = load_scenario(scenarios.resolve_path("quick"))
+    with running_server(quick, seed=1) as srv:
+        yield srv
+
+
+@pytest.mark.parametrize("x", [0.62, 3.0, 1e6])
+def test_the_simulated_pr2_refuses_commands_outside_its_workspace(quick_server, x):
+    from websockets.sync.client import connect as ws_connect
+
+    srv = quick_server
+    width = srv.backend.scenario.real.width
+    assert x > width
+    with ws_connect(f"ws://127.0.0.1:{srv.port}", compression=None, max_size=None) as ws:
+        reply = ask(ws, command(srv.settings, [x, 0.025, 0.0], "far"), "status")
+        assert "outside the workspace" in reply["msg"] and reply["id"] == "far"
+        # It answers at once afterwards (1e6 m used to wedge it at 100% CPU) and did not move.
+        assert ask(ws, {"op": "call_service", "id": "t", "service": "/rosapi/get_time"}, "service_response")["result"]
+    assert srv.commands == []
+    assert srv._pose == pytest.approx(srv.start_pose)
+
+
+def test_deeply_nested_json_gets_an_error_reply_without_a_traceback(server, caplog):
+    from websockets.sync.client import connect as ws_connect
+
+    caplog.set_level("DEBUG")
+    depth = 200_000
+    with ws_connect(f"ws://127.0.0.1:{server.port}", compression=None, max_size=None) as ws:
+        reply = ask(ws, "[" * depth + "]" * depth, "status")
+        assert reply["level"] == "error" and "nested too deeply" in reply["msg"]
+        assert ask(ws, {"op": "call_service", "id": "t", "service": "/rosapi/get_time"}, "service_response")["result"]
+    assert not any(r.exc_info for r in caplog.records), [r.getMessage() for r in caplog.records if r.exc_info]
+    assert "Traceback" not in caplog.text
+
+
+def test_reset_after_a_fault_really_resets(bed):
+    from websockets.sync.client import connect as ws_connect
+
+    bed.fail = "a particle tunnelled into the robot"
+    with running_server(backend=bed, settings=PR2Settings(), start=START, seed=3) as srv:
+        with ws_connect(f"ws://127.0.0.1:{srv.port}", compression=None) as ws:
+            ask(ws, {"op": "subscribe", "id": "tf", "topic": srv.settings.tf_topic}, "publish")  # TF flows
+            ask(ws, command(srv.settings, [0.125, 0.03, 0.0]), "status",
+                accept=lambda r: "failed" in r["msg"])  # the move into the foam faults the robot
+            bed.fail = ""
+            reply = ask(ws, {"op": "call_service", "id": "r", "service": RESET_SERVICE, "args": {"seed": 4}},
+                        "service_response")
+            assert reply["result"] is True
+            # TF comes back (today it stayed off after a successful reset) ...
+            ask(ws, {"op": "call_service", "id": "t", "service": "/rosapi/get_time"}, "service_response")
+            tf = ask(ws, {"op": "call_service", "id": "t2", "service": "/rosapi/get_time"}, "publish",
+                     accept=lambda r: r["topic"] == srv.settings.tf_topic)
+            assert tf["msg"]["transforms"]
+            # ... at the start, and the robot moves again.
+            assert srv._pose == pytest.approx(START) and bed.resets[-1] == 4
+            ask(ws, command(srv.settings, [0.125, 0.03, 0.0]), "publish",
+                accept=lambda r: r["topic"] == srv.settings.tf_topic and srv._pose[0] > 0.124)
+            assert bed.moves and bed.moves[-1] == pytest.approx([0.125, 0.03, 0.0])
 
 
 # --------------------------------------------------------------------- the sim behind it

@@ -25,7 +25,12 @@ What it pretends to be
   where the foam is taken as recovered and the backend is reset (``reset(seed)``). Other
   lowerings, tilts and pushes into the table are refused with an error ``status``.
 - ``/grc_sim/reset`` (args ``{"seed": n}``) resets the backend while the body rests at the
-  start: the simulated stand-in for a person restoring the test bed.
+  start: the simulated stand-in for a person restoring the test bed. It also clears a
+  fault (a backend error), after which TF, joints and the camera resume.
+- Like a real arm controller it refuses a planar command outside its workspace
+  (``workspace`` of ``backend.pr2``, else the map) with an error ``status`` and does not
+  move; one request's work is bounded (the sim backend refuses targets off its map).
+  JSON that cannot be parsed, or is nested too deeply, gets an error ``status``.
 
 Protocol operations served: ``advertise``, ``unadvertise``, ``publish``, ``subscribe``
 (``throttle_rate`` honoured; ``queue_length`` accepted, only the newest message is kept),
@@ -153,6 +158,7 @@ class SimPR2:
         if s.joint_states_topic:
             self._offers[s.joint_states_topic] = JOINT_STATE
         self._listens = {s.command_topic: POSE_STAMPED}
+        self.workspace = _workspace(s, backend)
         frame = backend.reset(self.seed) if reset else backend.capture()
         self._pose = np.asarray(frame.pose, dtype=float).copy()
         self.start_pose = np.asarray(start if start is not None else self._pose, dtype=float)
@@ -343,6 +349,9 @@ class SimPR2:
         except ValueError as e:
             await self._status(client, "error", f"not valid JSON: {e}")
             return
+        except RecursionError:  # e.g. 200k nested lists: refused like bad JSON, no traceback
+            await self._status(client, "error", "JSON nested too deeply")
+            return
         if not isinstance(message, dict) or not isinstance(message.get("op"), str):
             await self._status(client, "error", "a rosbridge message must be a JSON object with a string 'op'")
             return
@@ -481,6 +490,13 @@ class SimPR2:
         except ValueError as e:
             raise _Refused(f"command: {e}") from None
         reading = self.mapping.read_matrix(matrix)
+        if self.workspace is not None:
+            x0, y0, x1, y1 = self.workspace
+            x, y = float(reading.pose[0]), float(reading.pose[1])
+            if not (x0 <= x <= x1 and y0 <= y <= y1):  # also NaN
+                # What a real arm controller does with an unreachable target: refuse, stay.
+                raise _Refused(f"command: ({x:.4g}, {y:.4g}) m on the plane is outside the workspace "
+                               f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}] m; not moving")
         if reading.tilt > TILT_TOLERANCE:
             raise _Refused(f"command: the simulated PR2 holds the body flat; this pose tilts it by "
                            f"{math.degrees(reading.tilt):.1f} degrees")
@@ -548,6 +564,7 @@ class SimPR2:
             frame = await loop.run_in_executor(self._worker, self.backend.reset, job.seed)
             self.seed = int(job.seed)
             self._pose = np.asarray(frame.pose, dtype=float).copy()
+            self._fault = None  # the test bed is restored: TF, joints and the camera resume
             return
         if self._lifted is not None:  # lowering
             origin = self._lift_origin if self._lift_origin is not None else self._pose
@@ -667,6 +684,17 @@ class SimPR2:
 
 
 # -------------------------------------------------------------------- entry points
+
+
+def _workspace(settings: PR2Settings, backend) -> tuple[float, float, float, float] | None:
+    """``[x0, y0, x1, y1]`` (plane m) the simulated arm reaches: ``settings.workspace``, or
+    the backend's map (as the PR2 backend assumes), or None for an unknown backend."""
+    if settings.workspace is not None:
+        return tuple(float(v) for v in settings.workspace)
+    world = getattr(getattr(backend, "scenario", None), "real", None)
+    if world is None:
+        return None
+    return (0.0, 0.0, float(world.width), float(world.height))
 
 
 def _make(scenario, backend, settings, start, seed, options) -> SimPR2:
