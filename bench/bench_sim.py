@@ -3,6 +3,11 @@
     python bench/bench_sim.py               # 10 and 7.5 mm, both models (about a minute)
     python bench/bench_sim.py --full        # also 5 mm (pymunk at 5 mm takes minutes)
     python bench/bench_sim.py --dt-search   # the largest stable physics step per spacing
+    python bench/bench_sim.py --breakdown [--root DIR] [--repeat N]
+                                            # one execution of the paper path at the
+                                            # defaults: reset, physics, camera (CPU s);
+                                            # --root runs another checkout's grc (side
+                                            # by side against a baseline)
 
 For each foam model and lattice spacing it executes the paper scenario's planned path
 open loop twice: in the *model* world (the contact the planner expected) and in the
@@ -25,6 +30,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+if "--root" in sys.argv:  # import grc from another checkout (before sys.path is used)
+    ROOT = Path(sys.argv[sys.argv.index("--root") + 1]).resolve()
 sys.path.insert(0, str(ROOT))
 
 from grc.backends.sim.backend import SimBackend  # noqa: E402
@@ -87,6 +94,36 @@ def execute(scenario, states, **options) -> dict:
     }
 
 
+def breakdown(scenario, states, repeat: int) -> None:
+    """CPU seconds of one execution of ``states`` (open loop, real world, defaults), split
+    into reset, physics (``move_to``) and camera (``capture``: render and truth), best of
+    ``repeat``; and the camera's foam loss against the geometric truth over the states."""
+    best: dict[str, float] = {}
+    for r in range(repeat):
+        backend = SimBackend(scenario)
+        colour = scenario.camera.foam_bgr
+        t = time.process_time()
+        reference = foam_area(backend.reset(r).image, colour)
+        times = {"reset": time.process_time() - t, "physics": 0.0, "camera": 0.0}
+        loss, truth = [], []
+        for state in states[1:]:
+            t = time.process_time()
+            backend.move_to(state)
+            times["physics"] += time.process_time() - t
+            t = time.process_time()
+            frame = backend.capture()
+            times["camera"] += time.process_time() - t
+            loss.append(reference - foam_area(frame.image, colour))
+            truth.append(frame.truth["penetration_mm2"])
+        backend.close()
+        times["total"] = sum(times.values())
+        best = {k: min(v, best.get(k, np.inf)) for k, v in times.items()}
+        corr = float(np.corrcoef(loss, truth)[0, 1])
+        print(f"  seed {r}: " + "  ".join(f"{k} {v:.3f}" for k, v in times.items()) +
+              f"  corr(camera, truth) {corr:.4f}  sum ratio {np.sum(loss) / np.sum(truth):.3f}", flush=True)
+    print(f"best of {repeat} (CPU s): " + "  ".join(f"{k} {v:.3f}" for k, v in best.items()))
+
+
 def residual_dent(scenario, **options) -> float:
     """Push the robot's top edge 15 mm into block B1's lower face (B1 alone), withdraw:
     the largest displacement left, mm."""
@@ -126,12 +163,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--full", action="store_true", help="also run the 5 mm lattice")
     parser.add_argument("--dt-search", action="store_true", help="search the largest stable dt")
+    parser.add_argument("--breakdown", action="store_true", help="time one execution at the defaults")
+    parser.add_argument("--root", help="a grc checkout to import instead of this one (with --breakdown)")
+    parser.add_argument("--repeat", type=int, default=3, help="executions with --breakdown (seeds 0..N-1)")
     args = parser.parse_args()
     paper = load(ROOT / "scenarios" / "paper.yaml")
     if args.dt_search:
         dt_search(paper)
         return
     states = planned_states(paper)
+    if args.breakdown:
+        print(f"grc from {ROOT}; paper scenario, planned path of {len(states)} states, open loop, real world")
+        breakdown(paper, states, args.repeat)
+        return
     print(f"paper scenario, planned path of {len(states)} states, CPU time (process_time)")
     spacings = (0.01, 0.0075, 0.005) if args.full else (0.01, 0.0075)
     header = (f"{'model':>11} {'mm':>4} {'world':>5} {'states':>6} {'move ms':>7} {'capt ms':>7} {'total s':>7} "

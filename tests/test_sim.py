@@ -212,6 +212,28 @@ def test_camera_noise_is_gaussian_and_seeded():
     assert np.array_equal(a, backend.reset(1).image)
 
 
+@pytest.mark.parametrize("model", MODELS)
+def test_cached_scene_frames_equal_full_redraws(model):
+    """The camera redraws only the rows that changed; every frame must equal a redraw of
+    the whole frame, through contact, blocks left behind, a reset and a rigid obstacle."""
+    scenario = make_scenario(
+        {"L": [0.0, 0.09, 0.085, 0.08], "R": [0.155, 0.09, 0.085, 0.08], "rock": [0.0, 0.20, 0.03, 0.03]},
+        [0.135, 0.025, 0.0], size=(0.24, 0.26), noise=3.0, model=model,
+    )
+    backend = SimBackend(scenario)
+    camera = backend._camera
+    for seed in (0, 1):
+        backend.reset(seed)
+        for k in range(9):
+            backend.move_to(np.array([0.12 + 0.002 * (k % 3), 0.03 + 0.012 * k, 0.03 * np.sin(k)]))
+            pos = backend._engine.positions()
+            outlines = backend._outlines(pos)
+            pose = backend._engine.pose()
+            twin = np.random.default_rng(k)
+            full = camera.render(outlines, pose, np.random.default_rng(k), full=True)
+            assert np.array_equal(camera.render(outlines, pose, twin), full), (seed, k)
+
+
 def test_rigid_obstacles_are_drawn_and_touching_one_is_allowed():
     scenario = make_scenario({"rock": [0.11, 0.10, 0.05, 0.05]}, [0.12, 0.03, 0.0], **QUIET)
     backend = SimBackend(scenario)

@@ -244,6 +244,14 @@ class SimBackend:
             [rest_outline(o, self._mesh.rest) for o in self._mesh.outlines],
             body_mm,
         )
+        self._outline_cache: list[tuple[np.ndarray, np.ndarray | None] | None] = [None] * len(self._mesh.outlines)
+        self._stats_cache: list[tuple | None] = [None] * len(self._mesh.outlines)
+        self._block_lo = np.array([p.min(axis=0) for p in foam.polygons]).reshape(-1, 2)
+        self._block_hi = np.array([p.max(axis=0) for p in foam.polygons]).reshape(-1, 2)
+        blocks = np.arange(len(self._mesh.outlines))
+        self._block_vertices = [np.flatnonzero(self._mesh.block == b) for b in blocks]
+        owner = self._mesh.block[self._mesh.triangles[:, 0]] if len(self._mesh.triangles) else np.zeros(0, int)
+        self._block_triangles = [self._mesh.triangles[owner == b] for b in blocks]
         self._ready = False
         self._closed = False
         self._rng: np.random.Generator | None = None
@@ -263,6 +271,8 @@ class SimBackend:
         self._guarded(self._engine.reset, np.array([start[0] * MM_PER_M, start[1] * MM_PER_M, start[2]]))
         self._pose = start.copy()
         self._camera.reset(self._rng)
+        self._outline_cache = [None] * len(self._mesh.outlines)
+        self._stats_cache = [None] * len(self._mesh.outlines)
         return self.capture()
 
     def capture(self) -> Frame:
@@ -351,43 +361,71 @@ class SimBackend:
             raise BackendError("sim: call reset(seed) first (or again after a failure)")
 
     def _outlines(self, pos: np.ndarray) -> list[np.ndarray | None]:
-        """Each block's deformed outline, mm; ``None`` for a block exactly at rest."""
-        rest = self._mesh.rest
-        return [o.deformed(pos, rest) for o in self._mesh.outlines]
+        """Each block's deformed outline, mm; ``None`` for a block exactly at rest. A block
+        whose vertices did not move since the last call (asleep) gets the same array back,
+        which the camera then does not redraw."""
+        rest, cache = self._mesh.rest, self._outline_cache
+        out = []
+        for b, o in enumerate(self._mesh.outlines):
+            key = o.key(pos)
+            if cache[b] is None or not np.array_equal(cache[b][0], key):
+                cache[b] = (key, o.deformed(pos, rest))
+            out.append(cache[b][1])
+        return out
 
     # ---------------------------------------------------------------- truth
 
     def _truth(self, pos: np.ndarray, outlines: list[np.ndarray | None]) -> dict[str, float]:
         """Validation-only geometry (module docstring): areas mm^2, lengths m."""
-        foam, mesh = self._foam, self._mesh
+        foam = self._foam
         pose = self._engine.pose()
         pieces = [transform_points(pose, p) for p in self._truth_pieces]
         samples = transform_points(pose, self._truth_samples)
         lo, hi = samples.min(axis=0), samples.max(axis=0)
-        penetration = compressed = depth = 0.0
-        for b, (poly, outline) in enumerate(zip(foam.polygons, outlines)):
-            if outline is not None:
-                compressed += foam.area[b] - polygon_area(outline)
-            if np.any(poly.max(axis=0) < lo) or np.any(poly.min(axis=0) > hi):
-                continue
+        penetration = depth = 0.0
+        near = ~(np.any(self._block_hi < lo, axis=1) | np.any(self._block_lo > hi, axis=1))
+        for b in np.flatnonzero(near):
+            poly = foam.polygons[b]
             area, overlaps = overlap_area(poly, pieces)
             if not overlaps:
                 continue
             penetration += area
             candidates = np.concatenate([samples] + overlaps)
-            plo, phi = poly.min(axis=0), poly.max(axis=0)
+            plo, phi = self._block_lo[b], self._block_hi[b]
             candidates = candidates[np.all((candidates >= plo) & (candidates <= phi), axis=1)]
             inside = points_in_polygon(candidates, poly)
             if inside.any():
                 depth = max(depth, float(nearest_on_boundary(candidates[inside], poly)[0].max()))
         rigid = sum(overlap_area(poly, pieces)[0] for poly in self._rigid)
-        disp = np.linalg.norm(pos - mesh.rest, axis=1) if len(pos) else np.zeros(1)
-        inverted = np.count_nonzero(triangle_areas(pos, mesh.triangles) <= 0.0) if len(mesh.triangles) else 0
+        compressed, disp, inverted = 0.0, 0.0, 0
+        for b, stats in enumerate(self._block_stats(pos, outlines)):
+            compressed += stats[0]
+            disp = max(disp, stats[1])
+            inverted += stats[2]
         return {
             "penetration_mm2": float(penetration),
             "peak_penetration_m": depth / MM_PER_M,
-            "max_displacement_m": float(disp.max()) / MM_PER_M,
+            "max_displacement_m": float(disp) / MM_PER_M,
             "compressed_mm2": float(compressed),
             "rigid_penetration_mm2": float(rigid),
             "inverted_triangles": float(inverted),
         }
+
+    def _block_stats(self, pos: np.ndarray, outlines: list[np.ndarray | None]) -> list[tuple[float, float, int]]:
+        """Per block: area lost (mm^2), largest vertex displacement (mm), inverted
+        triangles; recomputed only for blocks whose outline changed (``_outlines``)."""
+        mesh, out = self._mesh, []
+        for b, (outline, entry) in enumerate(zip(outlines, self._outline_cache)):
+            cached = self._stats_cache[b]
+            if cached is None or cached[0] is not entry:
+                vertices, triangles = self._block_vertices[b], self._block_triangles[b]
+                if outline is None:  # exactly at rest
+                    stats = (0.0, 0.0, 0)
+                else:
+                    disp = np.linalg.norm(pos[vertices] - mesh.rest[vertices], axis=1)
+                    flipped = np.count_nonzero(triangle_areas(pos, triangles) <= 0.0) if len(triangles) else 0
+                    stats = (self._foam.area[b] - polygon_area(outline), float(disp.max()) if len(disp) else 0.0,
+                             int(flipped))
+                cached = self._stats_cache[b] = (entry, stats)
+            out.append(cached[1])
+        return out

@@ -35,13 +35,16 @@ class ParticleOutline:
     w: np.ndarray
     particles: slice
 
+    def key(self, pos: np.ndarray) -> np.ndarray:
+        """The positions the outline depends on (equal keys: equal outlines)."""
+        return pos[self.particles]
+
     def deformed(self, pos: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
         """The outline for particle positions ``pos`` (rest ``rest``), mm; ``None`` when
         the block is exactly at rest (the cached rest polygon is drawn)."""
-        u = pos - rest
-        if not u[self.particles].any():
+        if np.array_equal(pos[self.particles], rest[self.particles]):
             return None
-        return self.rest + np.einsum("qk,qkd->qd", self.w, u[self.idx])
+        return self.rest + np.einsum("qk,qkd->qd", self.w, pos[self.idx] - rest[self.idx])
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,6 +52,10 @@ class LoopOutline:
     """A block outline that is an ordered, counter-clockwise loop of vertex indices."""
 
     loop: np.ndarray
+
+    def key(self, pos: np.ndarray) -> np.ndarray:
+        """The positions the outline depends on (equal keys: equal outlines)."""
+        return pos[self.loop]
 
     def deformed(self, pos: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
         """The loop's vertices at ``pos``, mm; ``None`` when they are all at rest."""
@@ -67,6 +74,13 @@ def rest_outline(outline: Outline, rest: np.ndarray) -> np.ndarray:
 
 class Camera:
     """Renders frames of the sim (see the module docstring).
+
+    A frame is the *scene* (background, rigid obstacles, foam) with the robot filled on
+    top, then noise. The scene is cached between frames and only the bands of rows where
+    a block's drawn polygon changed are redrawn (a moving block's old and new rows; a
+    block asleep or at rest is not touched), in the same order as a full redraw, so the
+    pixels are those of one (``render(..., full=True)``, which tests compare). Fresh
+    noise is added to every pixel of every frame.
 
     Parameters
     ----------
@@ -88,39 +102,76 @@ class Camera:
         self.shape = (h, w, 3)
         self._scale = spec.px_per_mm * 16.0  # cv2 fixed point, shift = 4
         self._half = 0.5 / spec.px_per_mm  # cv2.fillPoly also fills the pixels an edge crosses
-        self._background = np.empty(self.shape, dtype=np.uint8)
-        self._background[:] = spec.background_bgr
+        colour = lambda c: tuple(int(v) for v in c)  # noqa: E731
+        self._foam_bgr, self._robot_bgr = colour(spec.foam_bgr), colour(spec.robot_bgr)
         # What does not deform, inset once (insetting commutes with moving the robot).
-        self._rigid = [self._px(inset_polygon(p, self._half)) for p in rigid]
+        rigid_px = [self._px(inset_polygon(p, self._half)) for p in rigid]
         self._rest = [self._px(inset_polygon(p, self._half)) for p in rest]
         self._body = inset_polygon(body, self._half)
+        self._base = np.empty(self.shape, dtype=np.uint8)  # background and rigid obstacles
+        self._base[:] = spec.background_bgr
+        if rigid_px:
+            half_bright = colour([c // 2 for c in spec.background_bgr])
+            cv2.fillPoly(self._base, rigid_px, half_bright, lineType=cv2.LINE_8, shift=4)
+        self._at_rest = self._base.copy()  # ... and every block at rest
+        self._draw(self._at_rest, self._rest, 0)
         self._noise: tuple[np.ndarray, np.ndarray] | None = None
+        self._forget()
+
+    def _forget(self) -> None:
+        """Start from the scene at rest (a new episode)."""
+        self._scene = self._at_rest.copy()
+        self._drawn = list(self._rest)  # the polygon drawn in the scene per block, fixed point
+        self._seen: list[np.ndarray | None] = [None] * len(self._rest)  # the outline it came from
 
     def _px(self, poly: np.ndarray) -> np.ndarray:
         return np.rint(poly * self._scale).astype(np.int32)
 
+    def _draw(self, image: np.ndarray, blocks: list[np.ndarray], row: int, robot=None) -> None:
+        """Fill ``blocks`` then ``robot`` (fixed-point px) into ``image`` whose first row is
+        frame row ``row``. Moving by whole pixels (multiples of 16 in fixed point) leaves
+        cv2's integer rasterization unchanged."""
+        shift = np.array([0, row * 16], dtype=np.int32)
+        for poly in blocks:  # one call per block: overlapping blocks must not cancel out
+            cv2.fillPoly(image, [poly - shift if row else poly], self._foam_bgr, lineType=cv2.LINE_8, shift=4)
+        if robot is not None:
+            cv2.fillPoly(image, [robot - shift if row else robot], self._robot_bgr, lineType=cv2.LINE_8, shift=4)
+
     def reset(self, rng: np.random.Generator) -> None:
-        """Draw the noise bank for this episode from ``rng`` (nothing when noiseless)."""
+        """Start an episode: the scene at rest, and the noise bank drawn from ``rng``
+        (nothing when noiseless)."""
+        self._forget()
         if self.spec.noise_std > 0:
             bank = np.rint(rng.normal(0.0, self.spec.noise_std, size=2 * int(np.prod(self.shape))))
-            # Split into saturating uint8 parts: image + up - down clips like the sensor.
+            # Split into saturating uint8 parts: image + up - down clips like the sensor (two
+            # uint8 passes are 10x faster than one cv2.add of int16 noise).
             self._noise = (np.clip(bank, 0, 255).astype(np.uint8), np.clip(-bank, 0, 255).astype(np.uint8))
         else:
             self._noise = None
 
-    def render(self, outlines: list[np.ndarray | None], robot_pose: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """A frame: ``outlines`` per foam block (mm, ``None`` at rest), the robot at
-        ``robot_pose`` ``[x mm, y mm, theta rad]``, noise drawn from ``rng``."""
-        cam = self.spec
-        image = self._background.copy()
-        colour = lambda c: tuple(int(v) for v in c)  # noqa: E731
-        if self._rigid:
-            cv2.fillPoly(image, self._rigid, colour([c // 2 for c in cam.background_bgr]), lineType=cv2.LINE_8, shift=4)
-        foam = [r if o is None else self._px(inset_polygon(o, self._half)) for o, r in zip(outlines, self._rest)]
-        for poly in foam:  # one call per block: overlapping blocks must not cancel out
-            cv2.fillPoly(image, [poly], colour(cam.foam_bgr), lineType=cv2.LINE_8, shift=4)
+    def render(self, outlines: list[np.ndarray | None], robot_pose: np.ndarray, rng: np.random.Generator,
+               full: bool = False) -> np.ndarray:
+        """A frame: ``outlines`` per foam block (mm, ``None`` at rest; pass the same array
+        object again for an outline that did not change), the robot at ``robot_pose``
+        ``[x mm, y mm, theta rad]``, noise drawn from ``rng``. ``full`` redraws the whole
+        frame (the reference the cached scene must match) and leaves the cache alone."""
+        polys = []
+        for b, o in enumerate(outlines):
+            if o is None:
+                polys.append(self._rest[b])
+            elif o is self._seen[b]:
+                polys.append(self._drawn[b])
+            else:
+                polys.append(self._px(inset_polygon(o, self._half)))
         robot = self._px(transform_points(robot_pose, self._body))
-        cv2.fillPoly(image, [robot], colour(cam.robot_bgr), lineType=cv2.LINE_8, shift=4)
+        if full:
+            image = self._base.copy()
+            self._draw(image, polys, 0, robot)
+        else:
+            self._update(polys)
+            self._seen = list(outlines)
+            image = self._scene.copy()
+            cv2.fillPoly(image, [robot], self._robot_bgr, lineType=cv2.LINE_8, shift=4)
         if self._noise is None:
             return image
         # A window at a random offset into the reset's noise bank: fresh noise per frame
@@ -132,3 +183,34 @@ class Camera:
         cv2.add(flat, up[start : start + n].reshape(-1, 1), dst=flat)
         cv2.subtract(flat, down[start : start + n].reshape(-1, 1), dst=flat)
         return image
+
+    def _update(self, polys: list[np.ndarray]) -> None:
+        """Redraw the scene's rows where a block's polygon changed."""
+        changed = [b for b, (new, old) in enumerate(zip(polys, self._drawn))
+                   if new is not old and not np.array_equal(new, old)]
+        if changed:
+            spans = [_rows(p) for p in polys]
+            y0 = min(min(spans[b][0], _rows(self._drawn[b])[0]) for b in changed)
+            y1 = max(max(spans[b][1], _rows(self._drawn[b])[1]) for b in changed)
+            # Grow the band until it cuts no polygon drawn in it: cv2 clips an edge that
+            # enters an image from above with other rounding than it steps it in a taller
+            # image (one pixel in 122 frames of the paper path, measured).
+            grown = True
+            while grown:
+                grown = False
+                for a, z in spans:
+                    if a < y1 and z > y0 and (a < y0 or z > y1):
+                        y0, y1, grown = min(y0, a), max(y1, z), True
+            y0, y1 = max(y0, 0), min(y1, self.shape[0])
+            if y1 > y0:
+                band = self._scene[y0:y1]
+                band[:] = self._base[y0:y1]
+                self._draw(band, [p for p, (a, z) in zip(polys, spans) if a < y1 and z > y0], y0)
+        self._drawn = polys
+
+
+def _rows(poly: np.ndarray) -> tuple[int, int]:
+    """Rows ``[y0, y1)`` that filling fixed-point ``poly`` can touch (a row's margin: cv2
+    fills every pixel an edge crosses)."""
+    ys = poly[:, 1]
+    return int(ys.min()) // 16 - 1, -(-int(ys.max()) // 16) + 2
