@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from grc.backends.pr2.mapping import PlaneMapping, PlaneReading, pose_error
+from grc.backends.pr2.mapping import PlaneMapping, PlaneReading, calibrate, pose_error, reset_path
 from grc.backends.pr2.messages import (
     COMPRESSED_IMAGE,
     JOINT_STATE,
@@ -52,7 +52,7 @@ from grc.backends.pr2.messages import (
 )
 from grc.backends.pr2.settings import PR2Settings
 from grc.backends.pr2.tf import TFBuffer
-from grc.core.errors import BackendError, GrcError
+from grc.core.errors import BackendError
 from grc.core.frame import Calibration, Frame
 from grc.core.settings import FieldError, with_overrides
 
@@ -154,7 +154,7 @@ class PR2Backend:
         current = self._reading()
         distance, angle = pose_error(current.pose, start)
         if distance > s.position_tolerance or angle > s.angle_tolerance or abs(current.lift) > s.position_tolerance:
-            waypoints = self._reset_path(current, start)
+            waypoints = reset_path(current, start, s)
             for pose, _ in waypoints:
                 self._check_workspace(pose, "reset")
             LOG.info("pr2: reset: %d moves to the start %s", len(waypoints), start.tolist())
@@ -318,38 +318,13 @@ class PR2Backend:
                 self._cond.wait(min(_POLL, deadline - now))
 
     def _calibrate(self) -> Calibration:
-        s = self.settings
         with self._cond:
             first = self._frame
         try:
             image = self._decode(first, check_size=False)
         except BackendError as e:
             raise BackendError(f"calibration: {e}") from None
-        h, w = image.shape[:2]
-        if s.calibration == "homography":
-            return Calibration(np.reshape(np.asarray(s.homography, dtype=float), (3, 3)), (w, h))
-        if s.calibration == "aruco":
-            import cv2
-
-            from grc.core.perception import calibration_from_aruco
-
-            dictionary = getattr(cv2.aruco, s.aruco_dictionary, None)
-            if dictionary is None:
-                raise BackendError(f"calibration: cv2.aruco has no dictionary {s.aruco_dictionary!r}")
-            corners = {int(k): np.asarray(v, dtype=float) for k, v in s.aruco_markers.items()}
-            try:
-                return calibration_from_aruco(image, corners, dictionary, s.aruco_min_markers)
-            except GrcError as e:
-                raise BackendError(f"calibration from the first frame: {e}") from None
-        world, camera = self.scenario.real, self.scenario.camera
-        ideal = Calibration.scaled(camera.px_per_mm * 1000.0, (world.width, world.height))
-        if ideal.image_size != (w, h):
-            raise BackendError(
-                f"calibration 'ideal' expects {ideal.image_size[0]} x {ideal.image_size[1]} px frames "
-                f"(the map at camera.px_per_mm = {camera.px_per_mm:g}), the camera sends {w} x {h}: "
-                "set backend.pr2.calibration to 'homography' or 'aruco'"
-            )
-        return ideal
+        return calibrate(image, self.settings, self.scenario)
 
     def _shutdown(self) -> None:
         """Unsubscribe, unadvertise and disconnect; never raises, never blocks for long."""
@@ -586,31 +561,6 @@ class PR2Backend:
             LOG.info("pr2: holding the measured pose (%s)", why)
         except Exception as e:  # noqa: BLE001 - holding is best effort, the caller raises anyway
             LOG.warning("pr2: could not send the hold command (%s): %s", why, e)
-
-    def _reset_path(self, current: PlaneReading, start: np.ndarray) -> list[tuple[np.ndarray, float]]:
-        """Waypoints ``(pose, lift)`` from the measured pose to the start: up by
-        ``reset_lift``, across, down; each within ``max_step`` less the tolerance."""
-        s = self.settings
-        here = np.asarray(current.pose, dtype=float)
-        if s.reset_lift > 0:
-            legs = [(here, current.lift, here, s.reset_lift), (here, s.reset_lift, start, s.reset_lift),
-                    (start, s.reset_lift, start, 0.0)]
-        else:
-            legs = [(here, current.lift, start, 0.0)]
-        step_m = s.max_step[0] - s.position_tolerance
-        step_rad = s.max_step[1] - s.angle_tolerance
-        waypoints = []
-        for p0, l0, p1, l1 in legs:
-            distance, _ = pose_error(p0, p1)
-            turn = float((p1[2] - p0[2] + math.pi) % (2 * math.pi) - math.pi)
-            n = max(1, math.ceil(max(math.hypot(distance, l1 - l0) / step_m, abs(turn) / step_rad) - 1e-9))
-            if distance < 1e-12 and abs(turn) < 1e-12 and abs(l1 - l0) < 1e-12:
-                continue
-            for k in range(1, n + 1):
-                f = k / n
-                pose = np.array([p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1]), p0[2] + f * turn])
-                waypoints.append((pose, l0 + f * (l1 - l0)))
-        return waypoints
 
     def _call_reset_service(self, seed: int) -> None:
         import roslibpy

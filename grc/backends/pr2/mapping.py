@@ -1,4 +1,6 @@
-"""The plane <-> gripper mapping the PR2 backend and the simulated PR2 both use. Pure numpy.
+"""The plane <-> gripper mapping the PR2 backend and the simulated PR2 both use, the safe
+path back to the start, and the plane <-> camera calibration. Pure numpy (OpenCV only for
+an ArUco calibration).
 
 Frames
 ------
@@ -24,6 +26,8 @@ import numpy as np
 
 from grc.backends.pr2.settings import PR2Settings
 from grc.backends.pr2.tf import invert, matrix_to_quat, transform, yaw_matrix
+from grc.core.errors import BackendError, GrcError
+from grc.core.frame import Calibration
 from grc.core.geometry import wrap_angle
 
 
@@ -111,3 +115,81 @@ def gripper_to_plane(position, quaternion, settings: PR2Settings) -> PlaneReadin
 def pose_error(a, b) -> tuple[float, float]:
     """``(distance m, |angle| rad)`` between plane poses ``a`` and ``b`` (angle wrapped)."""
     return float(math.hypot(a[0] - b[0], a[1] - b[1])), abs(float(wrap_angle(float(a[2]) - float(b[2]))))
+
+
+def reset_path(current: PlaneReading, start, settings: PR2Settings) -> list[tuple[np.ndarray, float]]:
+    """Waypoints ``(pose, lift)`` from the measured pose to the start: up by
+    ``reset_lift``, across, down; each within ``max_step`` less the tolerance.
+
+    Parameters
+    ----------
+    current : PlaneReading
+        The measured pose (plane m, rad) and lift (m).
+    start : array_like, shape (3,)
+        The scenario's start pose ``[x, y, theta]``, m and rad.
+    settings : PR2Settings
+        ``reset_lift`` (m), ``max_step`` (m, rad) and the tolerances.
+    """
+    s = settings
+    here = np.asarray(current.pose, dtype=float)
+    start = np.asarray(start, dtype=float)
+    if s.reset_lift > 0:
+        legs = [(here, current.lift, here, s.reset_lift), (here, s.reset_lift, start, s.reset_lift),
+                (start, s.reset_lift, start, 0.0)]
+    else:
+        legs = [(here, current.lift, start, 0.0)]
+    step_m = s.max_step[0] - s.position_tolerance
+    step_rad = s.max_step[1] - s.angle_tolerance
+    waypoints = []
+    for p0, l0, p1, l1 in legs:
+        distance, _ = pose_error(p0, p1)
+        turn = float(wrap_angle(p1[2] - p0[2]))
+        n = max(1, math.ceil(max(math.hypot(distance, l1 - l0) / step_m, abs(turn) / step_rad) - 1e-9))
+        if distance < 1e-12 and abs(turn) < 1e-12 and abs(l1 - l0) < 1e-12:
+            continue
+        for k in range(1, n + 1):
+            f = k / n
+            pose = np.array([p0[0] + f * (p1[0] - p0[0]), p0[1] + f * (p1[1] - p0[1]), p0[2] + f * turn])
+            waypoints.append((pose, l0 + f * (l1 - l0)))
+    return waypoints
+
+
+def calibrate(image: np.ndarray, settings: PR2Settings, scenario) -> Calibration:
+    """The plane -> pixel calibration for frames like ``image`` (``(h, w, 3)``).
+
+    Parameters
+    ----------
+    image : ndarray
+        The first camera frame (its size; and its ArUco markers for ``aruco``).
+    settings : PR2Settings
+        ``calibration``: ``ideal`` (the scenario camera's ``px_per_mm`` over the map,
+        which the frame size must match), ``homography`` or ``aruco``.
+    scenario : Scenario
+        Its real world's size (m) and camera.
+    """
+    s = settings
+    h, w = image.shape[:2]
+    if s.calibration == "homography":
+        return Calibration(np.reshape(np.asarray(s.homography, dtype=float), (3, 3)), (w, h))
+    if s.calibration == "aruco":
+        import cv2
+
+        from grc.core.perception import calibration_from_aruco
+
+        dictionary = getattr(cv2.aruco, s.aruco_dictionary, None)
+        if dictionary is None:
+            raise BackendError(f"calibration: cv2.aruco has no dictionary {s.aruco_dictionary!r}")
+        corners = {int(k): np.asarray(v, dtype=float) for k, v in s.aruco_markers.items()}
+        try:
+            return calibration_from_aruco(image, corners, dictionary, s.aruco_min_markers)
+        except GrcError as e:
+            raise BackendError(f"calibration from the first frame: {e}") from None
+    world, camera = scenario.real, scenario.camera
+    ideal = Calibration.scaled(camera.px_per_mm * 1000.0, (world.width, world.height))
+    if ideal.image_size != (w, h):
+        raise BackendError(
+            f"calibration 'ideal' expects {ideal.image_size[0]} x {ideal.image_size[1]} px frames "
+            f"(the map at camera.px_per_mm = {camera.px_per_mm:g}), the camera sends {w} x {h}: "
+            "set backend.pr2.calibration to 'homography' or 'aruco'"
+        )
+    return ideal

@@ -32,25 +32,18 @@ What it pretends to be
   move; one request's work is bounded (the sim backend refuses targets off its map).
   JSON that cannot be parsed, or is nested too deeply, gets an error ``status``.
 
-Protocol operations served: ``advertise``, ``unadvertise``, ``publish``, ``subscribe``
-(``throttle_rate`` honoured; ``queue_length`` accepted, only the newest message is kept),
-``unsubscribe``, ``call_service`` (``/rosapi/get_time``, ``/rosapi/topics``,
-``/rosapi/services``, ``/grc_sim/reset``; anything else gets ``service_response`` with
-``result: false``), ``set_level``; sent: ``publish``, ``service_response``, ``status``.
-Anything else gets an error ``status``.
+The protocol half (operations served, statuses, JSON limits) is
+``grc.backends.pr2.rosbridge.RosbridgeServer``; this module is the robot behind it.
 """
 
 from __future__ import annotations
 
 import asyncio
 import base64
-import collections
 import concurrent.futures
 import contextlib
-import json
 import logging
 import math
-import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Iterator
@@ -58,6 +51,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from grc.backends.pr2.mapping import PlaneMapping, pose_error
+from grc.backends.pr2.rosbridge import Client, Refused, RosbridgeServer
 from grc.backends.pr2.messages import COMPRESSED_IMAGE, JOINT_STATE, POSE_STAMPED, TF_MESSAGE, header, pose_matrix
 from grc.backends.pr2.settings import PR2Settings
 from grc.backends.pr2.tf import invert, matrix_to_quat, transform
@@ -74,13 +68,6 @@ JOINT_NAMES = (
 RESET_SERVICE = "/grc_sim/reset"
 PLANE_TOLERANCE = 0.002  # m: a tool pose within this of the plane holds the body on it
 TILT_TOLERANCE = 0.05  # rad: the body must be held flat to within this
-SEND_TIMEOUT = 5.0  # s: a client that cannot take a message this long is dropped
-LEVELS = ("none", "error", "warning", "info")
-SERVICES = ("/rosapi/get_time", "/rosapi/topics", "/rosapi/services", RESET_SERVICE)
-
-
-class _Refused(Exception):
-    """A command the simulated PR2 will not carry out (answered with an error status)."""
 
 
 @dataclass
@@ -93,26 +80,7 @@ class _Job:
     client: Any = None
 
 
-class _Client:
-    """One WebSocket connection: its subscriptions, advertisements and status level."""
-
-    def __init__(self, ws, number: int):
-        self.ws = ws
-        self.number = number
-        self.subs: dict[str, dict[str, float]] = {}  # topic -> {subscription id: throttle s}
-        self.last_sent: dict[str, float] = {}
-        self.advertised: dict[str, str] = {}
-        self.level = "error"
-
-    def wants(self, topic: str, now: float) -> bool:
-        subs = self.subs.get(topic)
-        if not subs:
-            return False
-        throttle = min(subs.values())
-        return throttle <= 0 or now - self.last_sent.get(topic, -math.inf) >= throttle
-
-
-class SimPR2:
+class SimPR2(RosbridgeServer):
     """The simulated PR2 (module docstring) around ``backend``.
 
     ``settings`` give the topic names, frames and the plane <-> gripper mapping (use the
@@ -134,6 +102,7 @@ class SimPR2:
                 raise BackendError(f"simulated PR2: {name} must be in (0, 200] Hz, got {rate}")
         if image_format not in ("png", "jpeg"):
             raise BackendError(f"simulated PR2: image_format must be 'png' or 'jpeg', got {image_format!r}")
+        super().__init__()
         self.backend = backend
         self.settings = settings or PR2Settings()
         self.mapping = PlaneMapping(self.settings)
@@ -141,11 +110,9 @@ class SimPR2:
         self.frame_rate, self.tf_rate, self.joint_rate = float(frame_rate), float(tf_rate), float(joint_rate)
         self.image_format, self.jpeg_quality = image_format, int(jpeg_quality)
         self.owns_backend = owns_backend
-        self.received: collections.deque = collections.deque(maxlen=10_000)
         self.commands: list[np.ndarray] = []
         self.camera_enabled = True
         self.tf_enabled = True
-        self.port: int | None = None
         s = self.settings
         self.base_frame = s.base_frame.lstrip("/")
         self.tool_frame = s.tool_frame.lstrip("/")
@@ -158,6 +125,9 @@ class SimPR2:
         if s.joint_states_topic:
             self._offers[s.joint_states_topic] = JOINT_STATE
         self._listens = {s.command_topic: POSE_STAMPED}
+        if s.tf_static_topic:
+            self._latched[s.tf_static_topic] = self._static_tf
+        self._services = (*self._services, RESET_SERVICE)
         self.workspace = _workspace(s, backend)
         frame = backend.reset(self.seed) if reset else backend.capture()
         self._pose = np.asarray(frame.pose, dtype=float).copy()
@@ -167,79 +137,12 @@ class SimPR2:
         self._busy = False
         self._pending: _Job | None = None
         self._fault: str | None = None
-        self._clients: set[_Client] = set()
-        self._n_clients = 0
         self._seq = 0
         self._frame_seq = 0  # touched only by the worker thread
         self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="simpr2-backend")
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop: asyncio.Event | None = None
-        self._wake: asyncio.Event | None = None
-        self._killed = False
-        self._thread: threading.Thread | None = None
-        self._ready = threading.Event()
-        self._error: BaseException | None = None
         self._finished = False
 
     # ---------------------------------------------------------------- running
-
-    def serve_forever(self, host: str = "127.0.0.1", port: int = 9090, ready=None) -> None:
-        """Serve in this thread until interrupted; ``ready(port)`` is called once listening."""
-        try:
-            asyncio.run(self._main(host, port, ready))
-        except OSError as e:
-            raise BackendError(f"simulated PR2: cannot listen on {host}:{port}: {e.strerror or e}") from None
-        finally:
-            self._finish()
-
-    def start(self, host: str = "127.0.0.1", port: int = 0, timeout: float = 10.0) -> int:
-        """Serve in a background thread; returns the bound port (``port=0``: any free one)."""
-
-        def run():
-            try:
-                asyncio.run(self._main(host, port, None))
-            except BaseException as e:  # noqa: BLE001 - reported to the starting thread
-                self._error = e
-                self._ready.set()
-
-        self._thread = threading.Thread(target=run, name="simpr2", daemon=True)
-        self._thread.start()
-        if not self._ready.wait(timeout) or self.port is None:
-            self.stop()
-            why = self._error or f"not listening after {timeout:g} s"
-            raise BackendError(f"simulated PR2: cannot listen on {host}:{port}: {why}")
-        return self.port
-
-    def stop(self, timeout: float = 5.0) -> None:
-        """Close every connection and stop serving. Idempotent."""
-        self._signal(kill=False)
-        if self._thread is not None:
-            self._thread.join(timeout)
-        self._finish()
-
-    def kill(self, timeout: float = 5.0) -> None:
-        """Drop every connection at once (no close handshake) and stop: a crashed robot."""
-        self._signal(kill=True)
-        if self._thread is not None:
-            self._thread.join(timeout)
-        self._finish()
-
-    def _signal(self, kill: bool) -> None:
-        loop, stop = self._loop, self._stop
-        if loop is None or stop is None or loop.is_closed():
-            return
-
-        def act():
-            if kill:
-                self._killed = True
-                for c in list(self._clients):
-                    transport = getattr(c.ws, "transport", None)
-                    if transport is not None:
-                        transport.abort()
-            stop.set()
-
-        with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
-            loop.call_soon_threadsafe(act)
 
     def _finish(self) -> None:
         if self._finished:
@@ -250,258 +153,51 @@ class SimPR2:
             with contextlib.suppress(Exception):
                 self.backend.close()
 
-    async def _main(self, host: str, port: int, ready) -> None:
-        from websockets.asyncio.server import serve
-
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        self._wake = asyncio.Event()
-        async with serve(self._handle, host, port, compression=None, close_timeout=2, ping_interval=None) as server:
-            self.port = int(server.sockets[0].getsockname()[1])
-            if host not in ("127.0.0.1", "localhost", "::1"):
-                LOG.warning("simulated PR2: serving beyond this machine on %s", host)
-            LOG.info("simulated PR2 serving rosbridge v2 on ws://%s:%d (command %s, camera %s)",
-                     host, self.port, self.settings.command_topic, self.settings.camera_topic)
-            tasks = [asyncio.create_task(c) for c in (
-                self._controller(), self._tf_loop(), self._joint_loop(), self._camera_loop())]
-            self._ready.set()
-            if ready is not None:
-                ready(self.port)
-            try:
-                await self._stop.wait()
-            finally:
-                if self._killed:
-                    for c in list(self._clients):
-                        transport = getattr(c.ws, "transport", None)
-                        if transport is not None:
-                            transport.abort()
-                    self._clients.clear()
-                self._wake.set()  # the controller sees the stop
-                for t in tasks:
-                    t.cancel()
-                await asyncio.wait(tasks, timeout=2.0)
-        LOG.info("simulated PR2 stopped")
-
-    # ---------------------------------------------------------------- connections
-
-    async def _handle(self, ws) -> None:
-        from websockets.exceptions import ConnectionClosed
-
-        self._n_clients += 1
-        client = _Client(ws, self._n_clients)
-        self._clients.add(client)
-        LOG.info("simulated PR2: client %d connected from %s", client.number, ws.remote_address)
-        try:
-            async for raw in ws:
-                await self._on_message(client, raw)
-        except ConnectionClosed:
-            pass
-        finally:
-            self._clients.discard(client)
-            LOG.info("simulated PR2: client %d disconnected", client.number)
-
-    async def _send(self, client: _Client, text: str) -> None:
-        from websockets.exceptions import ConnectionClosed
-
-        if client not in self._clients:
-            return
-        try:
-            async with asyncio.timeout(SEND_TIMEOUT):
-                await client.ws.send(text)
-        except (ConnectionClosed, TimeoutError, OSError):
-            self._clients.discard(client)
-            transport = getattr(client.ws, "transport", None)
-            if transport is not None:
-                transport.abort()
-
-    async def _status(self, client: _Client | None, level: str, msg: str, ident: str = "") -> None:
-        """Send a ``status`` message to ``client`` (None: everyone) if its level allows."""
-        (LOG.error if level == "error" else LOG.warning)("simulated PR2: %s", msg)
-        message = {"op": "status", "level": level, "msg": msg}
-        if ident:
-            message["id"] = ident
-        text = json.dumps(message)
-        for c in [client] if client is not None else list(self._clients):
-            if c.level != "none" and LEVELS.index(level) <= LEVELS.index(c.level):
-                await self._send(c, text)
-
-    async def _publish(self, topic: str, msg: dict) -> None:
-        now = time.monotonic()
-        targets = [c for c in list(self._clients) if c.wants(topic, now)]
-        if not targets:
-            return
-        text = json.dumps({"op": "publish", "topic": topic, "msg": msg})
-        for c in targets:
-            c.last_sent[topic] = now
-            await self._send(c, text)
-
-    def _subscribed(self, topic: str) -> bool:
-        return any(c.subs.get(topic) for c in self._clients)
-
-    # ---------------------------------------------------------------- protocol
-
-    async def _on_message(self, client: _Client, raw) -> None:
-        if isinstance(raw, bytes):
-            await self._status(client, "error", "binary (CBOR) messages are not supported; send JSON text")
-            return
-        try:
-            message = json.loads(raw)
-        except ValueError as e:
-            await self._status(client, "error", f"not valid JSON: {e}")
-            return
-        except RecursionError:  # e.g. 200k nested lists: refused like bad JSON, no traceback
-            await self._status(client, "error", "JSON nested too deeply")
-            return
-        if not isinstance(message, dict) or not isinstance(message.get("op"), str):
-            await self._status(client, "error", "a rosbridge message must be a JSON object with a string 'op'")
-            return
-        self.received.append(message)
-        op = message["op"]
-        ident = message.get("id", "")
-        ident = str(ident) if isinstance(ident, (str, int)) else ""
-        handler = {
-            "advertise": self._op_advertise, "unadvertise": self._op_unadvertise, "publish": self._op_publish,
-            "subscribe": self._op_subscribe, "unsubscribe": self._op_unsubscribe,
-            "call_service": self._op_call_service, "set_level": self._op_set_level,
-        }.get(op)
-        if handler is None:
-            await self._status(client, "error", f"operation {op!r} is not supported by the simulated PR2", ident)
-            return
-        try:
-            await handler(client, message, ident)
-        except _Refused as e:
-            await self._status(client, "error", str(e), ident)
-
-    @staticmethod
-    def _field(message: dict, name: str, kind: type = str, required: bool = True):
-        value = message.get(name)
-        if value is None and not required:
-            return None
-        if kind is int and isinstance(value, bool) or not isinstance(value, kind):
-            raise _Refused(f"{message.get('op')}: field {name!r} must be a {kind.__name__}, got {value!r}")
-        return value
-
-    def _type_of(self, topic: str) -> str | None:
-        return self._offers.get(topic) or self._listens.get(topic)
-
-    async def _op_advertise(self, client, message, ident) -> None:
-        topic, kind = self._field(message, "topic"), self._field(message, "type")
-        known = self._type_of(topic)
-        if known is not None and known != kind:
-            raise _Refused(f"advertise: {topic} has type {known}, not {kind}")
-        client.advertised[topic] = kind
-
-    async def _op_unadvertise(self, client, message, ident) -> None:
-        topic = self._field(message, "topic")
-        if client.advertised.pop(topic, None) is None:
-            await self._status(client, "warning", f"unadvertise: {topic} was not advertised", ident)
-
-    async def _op_publish(self, client, message, ident) -> None:
-        topic = self._field(message, "topic")
-        msg = self._field(message, "msg", dict)
-        if topic == self.settings.command_topic:
-            self._command(client, msg, ident)
-        elif topic in client.advertised or topic in self._offers:
-            if topic in self._offers:
-                raise _Refused(f"publish: {topic} is published by the robot, not by clients")
-            await self._publish(topic, msg)  # relay to other subscribers, as rosbridge would
-        else:
-            raise _Refused(f"publish: topic {topic} does not exist (advertise it first)")
-
-    async def _op_subscribe(self, client, message, ident) -> None:
-        topic = self._field(message, "topic")
-        kind = self._field(message, "type", required=False)
-        throttle = self._field(message, "throttle_rate", int, required=False) or 0
-        queue_length = self._field(message, "queue_length", int, required=False) or 0
-        compression = self._field(message, "compression", required=False) or "none"
-        if throttle < 0 or queue_length < 0:
-            raise _Refused("subscribe: throttle_rate and queue_length must be >= 0")
-        if compression != "none":
-            raise _Refused(f"subscribe: compression {compression!r} is not supported (only 'none')")
-        known = self._type_of(topic)
-        if known is None and not any(topic in c.advertised for c in self._clients):
-            await self._status(client, "warning", f"subscribe: no one publishes {topic} yet", ident)
-        elif kind is not None and known is not None and known != kind:
-            raise _Refused(f"subscribe: {topic} has type {known}, not {kind}")
-        client.subs.setdefault(topic, {})[ident or f"subscribe:{topic}"] = throttle / 1000.0
-        if topic == self.settings.tf_static_topic:  # latched: the newest message at once
-            client.last_sent.pop(topic, None)
-            if client.wants(topic, time.monotonic()):
-                client.last_sent[topic] = time.monotonic()
-                await self._send(client, json.dumps({"op": "publish", "topic": topic, "msg": self._static_tf()}))
-
-    async def _op_unsubscribe(self, client, message, ident) -> None:
-        topic = self._field(message, "topic")
-        subs = client.subs.get(topic, {})
-        if ident:
-            subs.pop(ident, None)
-        else:
-            subs.clear()
-        if not subs:
-            client.subs.pop(topic, None)
-
-    async def _op_set_level(self, client, message, ident) -> None:
-        level = self._field(message, "level")
-        if level not in LEVELS:
-            raise _Refused(f"set_level: level must be one of {', '.join(LEVELS)}, got {level!r}")
-        client.level = level
-
-    async def _op_call_service(self, client, message, ident) -> None:
-        service = self._field(message, "service")
-        args = message.get("args")
-        if service == "/rosapi/get_time":
-            t = time.time()
-            secs = int(t)
-            await self._respond(client, service, ident, True, {"time": {"secs": secs, "nsecs": int((t - secs) * 1e9)}})
-        elif service == "/rosapi/topics":
-            topics = {**self._offers, **self._listens}
-            await self._respond(client, service, ident, True, {"topics": list(topics), "types": list(topics.values())})
-        elif service == "/rosapi/services":
-            await self._respond(client, service, ident, True, {"services": list(SERVICES)})
-        elif service == RESET_SERVICE:
-            seed = self.seed
-            if isinstance(args, dict) and "seed" in args:
-                seed = args["seed"]
-            elif isinstance(args, list) and args:
-                seed = args[0]
-            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                await self._respond(client, service, ident, False, f"seed must be an integer >= 0, got {seed!r}")
-                return
-            self._enqueue(_Job("reset", seed=seed, ident=ident, client=client))
-        else:
-            await self._respond(client, service, ident, False, f"service {service} does not exist on the simulated PR2")
-
-    async def _respond(self, client: _Client, service: str, ident: str, ok: bool, values: Any) -> None:
-        message = {"op": "service_response", "service": service, "values": values, "result": ok}
-        if ident:
-            message["id"] = ident
-        await self._send(client, json.dumps(message))
-
     # ---------------------------------------------------------------- the robot
 
-    def _command(self, client: _Client, msg: dict, ident: str) -> None:
+    def _robot_tasks(self) -> list:
+        return [self._controller(), self._tf_loop(), self._joint_loop(), self._camera_loop()]
+
+    def _on_robot_topic(self, client: Client, topic: str, msg: dict, ident: str) -> None:
+        self._command(client, msg, ident)
+
+    async def _robot_service(self, client: Client, service: str, args: Any, ident: str) -> bool:
+        if service != RESET_SERVICE:
+            return False
+        seed = self.seed
+        if isinstance(args, dict) and "seed" in args:
+            seed = args["seed"]
+        elif isinstance(args, list) and args:
+            seed = args[0]
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            await self._respond(client, service, ident, False, f"seed must be an integer >= 0, got {seed!r}")
+        else:
+            self._enqueue(_Job("reset", seed=seed, ident=ident, client=client))
+        return True
+
+    def _command(self, client: Client, msg: dict, ident: str) -> None:
         if self._fault is not None:
-            raise _Refused(f"the simulated PR2 stopped after a fault: {self._fault}")
+            raise Refused(f"the simulated PR2 stopped after a fault: {self._fault}")
         frame_id = str((msg.get("header") or {}).get("frame_id", "")).lstrip("/")
         if frame_id != self.base_frame:
-            raise _Refused(f"command: the pose must be in {self.base_frame}, got frame {frame_id!r}")
+            raise Refused(f"command: the pose must be in {self.base_frame}, got frame {frame_id!r}")
         try:
             matrix = pose_matrix(msg.get("pose"))
         except ValueError as e:
-            raise _Refused(f"command: {e}") from None
+            raise Refused(f"command: {e}") from None
         reading = self.mapping.read_matrix(matrix)
         if self.workspace is not None:
             x0, y0, x1, y1 = self.workspace
             x, y = float(reading.pose[0]), float(reading.pose[1])
             if not (x0 <= x <= x1 and y0 <= y <= y1):  # also NaN
                 # What a real arm controller does with an unreachable target: refuse, stay.
-                raise _Refused(f"command: ({x:.4g}, {y:.4g}) m on the plane is outside the workspace "
+                raise Refused(f"command: ({x:.4g}, {y:.4g}) m on the plane is outside the workspace "
                                f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}] m; not moving")
         if reading.tilt > TILT_TOLERANCE:
-            raise _Refused(f"command: the simulated PR2 holds the body flat; this pose tilts it by "
+            raise Refused(f"command: the simulated PR2 holds the body flat; this pose tilts it by "
                            f"{math.degrees(reading.tilt):.1f} degrees")
         if reading.lift < -PLANE_TOLERANCE:
-            raise _Refused(f"command: this pose pushes the body {-reading.lift * 1e3:.1f} mm into the table")
+            raise Refused(f"command: this pose pushes the body {-reading.lift * 1e3:.1f} mm into the table")
         if reading.lift > PLANE_TOLERANCE:
             self._enqueue(_Job("lifted", matrix=matrix, ident=ident, client=client))
         else:
@@ -527,7 +223,7 @@ class SimPR2:
                 job, self._pending = self._pending, None
                 try:
                     await self._run(job, loop)
-                except _Refused as e:
+                except Refused as e:
                     if job.kind == "reset":
                         await self._respond(job.client, RESET_SERVICE, job.ident, False, str(e))
                     else:
@@ -556,10 +252,10 @@ class SimPR2:
             return
         if job.kind == "reset":
             if self._lifted is not None:
-                raise _Refused("reset: lower the body at the start first")
+                raise Refused("reset: lower the body at the start first")
             d, a = pose_error(self._pose, self.start_pose)
             if d > s.position_tolerance or a > s.angle_tolerance:
-                raise _Refused(f"reset: the body must rest at the start {self.start_pose.tolist()} "
+                raise Refused(f"reset: the body must rest at the start {self.start_pose.tolist()} "
                                f"(it is {d * 1e3:.1f} mm, {a:.3f} rad away)")
             frame = await loop.run_in_executor(self._worker, self.backend.reset, job.seed)
             self.seed = int(job.seed)
@@ -577,7 +273,7 @@ class SimPR2:
                 self._pose = np.asarray(frame.pose, dtype=float).copy()
                 self._lifted = None
             else:
-                raise _Refused(
+                raise Refused(
                     f"command: the simulated PR2 lowers a lifted body only where it was lifted "
                     f"{np.round(origin, 4).tolist()} or at the start {self.start_pose.tolist()}, "
                     f"not at {np.round(job.pose, 4).tolist()}"
