@@ -425,6 +425,65 @@ def test_close_is_idempotent_and_final():
         backend.reset(0)
 
 
+class _ShrinkingMesh:
+    """A stand-in mesh engine (the XPBD contract): each block a loop of its outline
+    vertices (16 per edge) and a triangle fan from its centre; after every move every block has shrunk to
+    ``scale`` of its size about its centre."""
+
+    def __init__(self, polygons, scale):
+        rests, loops, tris, blocks, offset = [], [], [], [], 0
+        for b, poly in enumerate(polygons):
+            ring = np.concatenate([a + np.linspace(0, 1, 16, endpoint=False)[:, None] * (c - a)
+                                   for a, c in zip(poly, np.roll(poly, -1, axis=0))])
+            n = len(ring)
+            rests.append(np.vstack([ring, poly.mean(axis=0)]))  # the loop, then a centre
+            loops.append(np.arange(n) + offset)
+            tris += [(offset + n, offset + i, offset + (i + 1) % n) for i in range(n)]
+            blocks.append(np.full(n + 1, b))
+            offset += n + 1
+        self.rest, self.block = np.concatenate(rests), np.concatenate(blocks)
+        self.triangles, self.boundary_loops = np.array(tris, dtype=np.int64), loops
+        centres = np.array([p.mean(axis=0) for p in polygons])[self.block]
+        self.shrunk = centres + scale * (self.rest - centres)
+        self.x, self.robot = self.rest.copy(), np.zeros(3)
+
+    def reset(self, start):
+        self.x, self.robot = self.rest.copy(), np.asarray(start, dtype=float).copy()
+        return 0.0
+
+    def pose(self):
+        return self.robot.copy()
+
+    def positions(self):
+        return self.x.copy()
+
+    def move(self, goal, turn, steps):
+        self.robot = np.array([goal[0], goal[1], self.robot[2] + turn])
+        self.x = self.shrunk.copy()
+        return 0.01 * steps
+
+
+def test_a_mesh_engine_plugs_in_and_its_boundary_loops_are_drawn(monkeypatch):
+    from grc.backends.sim import backend as sim_backend
+
+    def factory(x):
+        engine = _ShrinkingMesh(x.foam.polygons, 0.8)
+        return engine, sim_backend.loop_mesh(engine.rest, engine.triangles, engine.block, engine.boundary_loops)
+
+    monkeypatch.setitem(sim_backend.ENGINES, "quasistatic", factory)
+    scenario = passage(model="quasistatic", **QUIET)
+    backend = SimBackend(scenario)
+    colour = scenario.camera.foam_bgr
+    first = backend.reset(0)
+    area = sum(polygon_area(b.polygon) for b in scenario.real.deformable_blocks()) * 1e6  # mm^2
+    assert foam_pixels(first.image, colour).sum() == pytest.approx(area, rel=0.01)  # the loops at rest
+    backend.move_to(np.array([0.135, 0.02, 0.0]))  # clear of the blocks; the stand-in shrinks them anyway
+    frame = backend.capture()
+    assert frame.truth["compressed_mm2"] == pytest.approx(0.36 * area, rel=1e-6)
+    assert foam_pixels(frame.image, colour).sum() == pytest.approx(0.64 * area, rel=0.01)
+    assert frame.truth["inverted_triangles"] == 0.0 and frame.truth["max_displacement_m"] > 0.01
+
+
 # --------------------------------------------------------------------------- checker
 
 

@@ -28,9 +28,9 @@ An engine works in millimetres and seconds of simulated time:
 ``BackendError`` (without the time; the backend adds it) when a guard fires. Its
 ``Mesh`` says what the camera and the truth read: rest positions, triangles (fold
 counting), the block of each vertex, and one ``camera.Outline`` per deformable block
-(weighted particles or an ordered boundary loop). A new model plugs in as one entry of
-``ENGINES``: a function from ``EngineInputs`` to ``(engine, Mesh)`` that imports its
-heavy modules inside.
+(weighted particles, ``lattice_mesh``, or an ordered boundary loop, ``loop_mesh``). A new
+model plugs in as one entry of ``ENGINES``: a function from ``EngineInputs`` to
+``(engine, Mesh)`` that imports its heavy modules inside (see the comment there).
 
 What the cost means
 -------------------
@@ -61,7 +61,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from grc.backends.sim.camera import Camera, Outline, ParticleOutline, rest_outline
+from grc.backends.sim.camera import Camera, LoopOutline, Outline, ParticleOutline, rest_outline
 from grc.backends.sim.lattice import MM_PER_M, Foam, build_foam
 from grc.backends.sim.settings import SimSettings
 from grc.core.errors import BackendError
@@ -176,6 +176,24 @@ def lattice_mesh(foam: Foam) -> Mesh:
     return Mesh(foam.rest, foam.triangles, foam.block, outlines)
 
 
+def loop_mesh(rest: np.ndarray, triangles: np.ndarray, block: np.ndarray, loops) -> Mesh:
+    """The ``Mesh`` of a mesh engine: each block's outline is its ordered boundary loop
+    (counter-clockwise vertex indices), drawn where those vertices are.
+
+    Parameters
+    ----------
+    rest : ndarray, shape (n, 2)
+        Vertex rest positions, mm.
+    triangles : ndarray of int, shape (t, 3)
+        Counter-clockwise at rest.
+    block : ndarray of int, shape (n,)
+        The block of each vertex (``world.deformable_blocks()`` order).
+    loops : sequence of ndarray of int
+        Per block, its boundary vertices in counter-clockwise order.
+    """
+    return Mesh(rest, triangles, block, tuple(LoopOutline(np.asarray(loop, dtype=np.int64)) for loop in loops))
+
+
 def _pymunk(x: EngineInputs):
     from grc.backends.sim.pymunk_foam import PymunkFoam
 
@@ -188,7 +206,12 @@ def _quasistatic(x: EngineInputs):
     return QuasiStaticFoam(x.settings, x.foam, x.spacing, x.radius, x.dt, x.body), lattice_mesh(x.foam)
 
 
-# ``backend.sim.model`` -> factory; each imports its engine module only when chosen.
+# ``backend.sim.model`` -> factory; each imports its engine module only when chosen. A
+# mesh engine (XPBD) plugs in as, with its name added to ``SimSettings.model``:
+#     def _xpbd(x):
+#         from grc.backends.xpbd import XpbdFoam
+#         e = XpbdFoam([b * 1.0 for b in x.foam.polygons], <materials of x.world>, x.body, <settings>)
+#         return e, loop_mesh(e.rest, e.triangles, e.block, e.boundary_loops)
 ENGINES: dict[str, Callable[[EngineInputs], tuple[Any, Mesh]]] = {"pymunk": _pymunk, "quasistatic": _quasistatic}
 
 
