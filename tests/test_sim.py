@@ -182,6 +182,67 @@ def test_clip_area_is_symmetric_and_bounded(dx, dy, scale, angle):
     assert area_ab <= min(polygon_area(a), polygon_area(b)) + 1e-9
 
 
+def _star(radii):
+    angles = np.linspace(0, 2 * np.pi, len(radii), endpoint=False)
+    return np.c_[np.cos(angles), np.sin(angles)] * np.array(radii)[:, None]
+
+
+radii_lists = st.lists(st.floats(0.4, 1.0), min_size=5, max_size=12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(radii_lists, st.lists(st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2)), min_size=1, max_size=20))
+def test_nearest_boundary_point_is_on_the_boundary_and_nearest(radii, points):
+    from grc.core.geometry import nearest_on_boundary, resample_polygon
+
+    poly = _star(radii)
+    pts = np.array(points, dtype=float)
+    d, q = nearest_on_boundary(pts, poly)
+    assert np.allclose(np.linalg.norm(pts - q, axis=1), d)
+    dq, _ = nearest_on_boundary(q, poly)  # q lies on an edge
+    assert dq.max() < 1e-9
+    ring = resample_polygon(poly, 0.01)  # no boundary point may be nearer
+    nearest_sampled = np.linalg.norm(pts[:, None] - ring[None], axis=-1).min(axis=1)
+    assert np.all(d <= nearest_sampled + 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(radii_lists, st.floats(0.01, 0.5))
+def test_resampling_keeps_the_polygon(radii, step):
+    from grc.core.geometry import resample_polygon
+
+    poly = _star(radii)
+    fine = resample_polygon(poly, step)
+    assert polygon_area(fine) == pytest.approx(polygon_area(poly), rel=1e-9)
+    edges = np.linalg.norm(np.roll(fine, -1, axis=0) - fine, axis=1)
+    assert edges.max() <= step + 1e-12
+    assert all(np.any(np.all(np.isclose(fine, v), axis=1)) for v in poly)  # the corners stay
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.5, 3.0), st.floats(0.5, 3.0), st.floats(0.0, 0.2))
+def test_inset_moves_every_edge_in_by_d(w, h, d):
+    from grc.core.geometry import inset_polygon
+
+    inner = inset_polygon(rect_polygon(0, 0, w, h), d)
+    assert polygon_area(inner) == pytest.approx((w - 2 * d) * (h - 2 * d), rel=1e-9)
+    assert points_in_polygon(inner, rect_polygon(-1e-9, -1e-9, w + 2e-9, h + 2e-9)).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(radii_lists)
+def test_convexity_and_winding(radii):
+    from grc.core.geometry import counter_clockwise, is_convex, triangle_areas
+
+    poly = _star(radii)
+    assert np.array_equal(counter_clockwise(poly), poly)  # a star is counter-clockwise
+    assert np.array_equal(counter_clockwise(poly[::-1]), poly[::-1][::-1])
+    assert is_convex(_star([1.0] * len(radii)))  # a regular polygon
+    i = np.arange(len(poly))
+    turns = triangle_areas(poly, np.c_[np.roll(i, 1), i, np.roll(i, -1)])  # at each vertex, > 0: left
+    assert is_convex(poly) == bool(np.all(turns >= -0.5e-9))
+
+
 # --------------------------------------------------------------------------- frames
 
 
