@@ -602,6 +602,7 @@ def test_check_backend_finds_faults(fault, message):
     problems = check_backend(_Faulty(**fault), scenario)
     assert any(message in p for p in problems), problems
     assert check_backend(_Faulty(), scenario) == []
+    assert check_backend(_Faulty(seeded=False), scenario, seeded=False) == []  # a noiseless backend
     assert check_backend(object(), scenario)[0].startswith("does not implement")
 
 

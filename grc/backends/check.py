@@ -36,6 +36,7 @@ def check_backend(
     position_tol: float = 0.005,
     angle_tol: float = 0.05,
     deterministic: bool = True,
+    seeded: bool = True,
 ) -> list[str]:
     """Check ``backend`` against the contract; an empty list means it keeps it.
 
@@ -54,6 +55,10 @@ def check_backend(
     deterministic : bool
         Whether two resets with one seed must give identical frames and poses, and a
         reset with another seed (``seed + 1``) a different first frame or reached poses.
+    seeded : bool
+        Whether the backend has random sources the seed must change (with
+        ``deterministic``); pass False for a noiseless one (no camera noise, no actuator
+        error), whose outcome rightly ignores the seed.
 
     Returns
     -------
@@ -107,7 +112,7 @@ def check_backend(
                     problems.append("not deterministic: one seed, same commands, different reached poses")
                 if any(not np.array_equal(a, b) for a, b in zip(run1[1], run2[1])):
                     problems.append("not deterministic: one seed, same commands, different frames")
-        other = _call(problems, "reset(another seed)", backend.reset, seed + 1)
+        other = _call(problems, "reset(another seed)", backend.reset, seed + 1) if seeded else None
         if other is not None and isinstance(other.image, np.ndarray) and isinstance(first.image, np.ndarray):
             run3 = _moves([], backend, commands, calibration, position_tol, angle_tol)
             same_frame = other.image.shape == first.image.shape and np.array_equal(other.image, first.image)
