@@ -14,7 +14,9 @@ from hypothesis import strategies as st
 from grc.backends import make_backend
 from grc.core.frame import Frame
 from grc.backends.check import check_backend
-from grc.backends.sim.backend import SimBackend, _clip, build_lattice, convex_pieces
+from grc.backends.sim.backend import SimBackend, convex_pieces
+from grc.backends.sim.lattice import build_lattice
+from grc.core.geometry import clip_convex as _clip
 from grc.backends.sim.settings import SimSettings, stable_dt
 from grc.core.frame import Calibration
 from grc.core.settings import FieldError, from_mapping
@@ -180,6 +182,67 @@ def test_clip_area_is_symmetric_and_bounded(dx, dy, scale, angle):
     assert area_ab <= min(polygon_area(a), polygon_area(b)) + 1e-9
 
 
+def _star(radii):
+    angles = np.linspace(0, 2 * np.pi, len(radii), endpoint=False)
+    return np.c_[np.cos(angles), np.sin(angles)] * np.array(radii)[:, None]
+
+
+radii_lists = st.lists(st.floats(0.4, 1.0), min_size=5, max_size=12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(radii_lists, st.lists(st.tuples(st.floats(-1.2, 1.2), st.floats(-1.2, 1.2)), min_size=1, max_size=20))
+def test_nearest_boundary_point_is_on_the_boundary_and_nearest(radii, points):
+    from grc.core.geometry import nearest_on_boundary, resample_polygon
+
+    poly = _star(radii)
+    pts = np.array(points, dtype=float)
+    d, q = nearest_on_boundary(pts, poly)
+    assert np.allclose(np.linalg.norm(pts - q, axis=1), d)
+    dq, _ = nearest_on_boundary(q, poly)  # q lies on an edge
+    assert dq.max() < 1e-9
+    ring = resample_polygon(poly, 0.01)  # no boundary point may be nearer
+    nearest_sampled = np.linalg.norm(pts[:, None] - ring[None], axis=-1).min(axis=1)
+    assert np.all(d <= nearest_sampled + 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(radii_lists, st.floats(0.01, 0.5))
+def test_resampling_keeps_the_polygon(radii, step):
+    from grc.core.geometry import resample_polygon
+
+    poly = _star(radii)
+    fine = resample_polygon(poly, step)
+    assert polygon_area(fine) == pytest.approx(polygon_area(poly), rel=1e-9)
+    edges = np.linalg.norm(np.roll(fine, -1, axis=0) - fine, axis=1)
+    assert edges.max() <= step + 1e-12
+    assert all(np.any(np.all(np.isclose(fine, v), axis=1)) for v in poly)  # the corners stay
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.5, 3.0), st.floats(0.5, 3.0), st.floats(0.0, 0.2))
+def test_inset_moves_every_edge_in_by_d(w, h, d):
+    from grc.core.geometry import inset_polygon
+
+    inner = inset_polygon(rect_polygon(0, 0, w, h), d)
+    assert polygon_area(inner) == pytest.approx((w - 2 * d) * (h - 2 * d), rel=1e-9)
+    assert points_in_polygon(inner, rect_polygon(-1e-9, -1e-9, w + 2e-9, h + 2e-9)).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(radii_lists)
+def test_convexity_and_winding(radii):
+    from grc.core.geometry import counter_clockwise, is_convex, triangle_areas
+
+    poly = _star(radii)
+    assert np.array_equal(counter_clockwise(poly), poly)  # a star is counter-clockwise
+    assert np.array_equal(counter_clockwise(poly[::-1]), poly[::-1][::-1])
+    assert is_convex(_star([1.0] * len(radii)))  # a regular polygon
+    i = np.arange(len(poly))
+    turns = triangle_areas(poly, np.c_[np.roll(i, 1), i, np.roll(i, -1)])  # at each vertex, > 0: left
+    assert is_convex(poly) == bool(np.all(turns >= -0.5e-9))
+
+
 # --------------------------------------------------------------------------- frames
 
 
@@ -210,13 +273,65 @@ def test_camera_noise_is_gaussian_and_seeded():
     assert np.array_equal(a, backend.reset(1).image)
 
 
-def test_rigid_obstacles_are_drawn_and_their_overlap_reported():
+@pytest.mark.parametrize("model", MODELS)
+def test_cached_scene_frames_equal_full_redraws(model):
+    """The camera redraws only the rows that changed; every frame must equal a redraw of
+    the whole frame, through contact, blocks left behind, a reset and a rigid obstacle."""
+    scenario = make_scenario(
+        {"L": [0.0, 0.09, 0.085, 0.08], "R": [0.155, 0.09, 0.085, 0.08], "rock": [0.0, 0.20, 0.03, 0.03]},
+        [0.135, 0.025, 0.0], size=(0.24, 0.26), noise=3.0, model=model,
+    )
+    backend = SimBackend(scenario)
+    camera = backend._camera
+    for seed in (0, 1):
+        backend.reset(seed)
+        for k in range(9):
+            backend.move_to(np.array([0.12 + 0.002 * (k % 3), 0.03 + 0.012 * k, 0.03 * np.sin(k)]))
+            pos = backend._engine.positions()
+            outlines = backend._outlines(pos)
+            pose = backend._engine.pose()
+            twin = np.random.default_rng(k)
+            full = camera.render(outlines, pose, np.random.default_rng(k), full=True)
+            assert np.array_equal(camera.render(outlines, pose, twin), full), (seed, k)
+
+
+def test_rigid_obstacles_are_drawn_and_touching_one_is_allowed():
     scenario = make_scenario({"rock": [0.11, 0.10, 0.05, 0.05]}, [0.12, 0.03, 0.0], **QUIET)
     backend = SimBackend(scenario)
     frame = backend.reset(0)
     assert (frame.image[120, 130] == [112, 112, 112]).all()
-    backend.move_to(np.array([0.12, 0.06, 0.0]))  # the top edge enters the rock by 20 mm
-    assert backend.capture().truth["rigid_penetration_mm2"] == pytest.approx(20 * 35, rel=1e-6)
+    backend.move_to(np.array([0.12, 0.04, 0.0]))  # the top edge reaches the rock's face
+    assert backend.capture().truth["rigid_penetration_mm2"] == pytest.approx(0.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_driving_into_a_rigid_obstacle_aborts_naming_it(model):
+    # Today's bug: the sim reported 700 mm^2 of rigid overlap and carried on (cost 0).
+    scenario = make_scenario({"rock": [0.11, 0.10, 0.05, 0.05]}, [0.12, 0.03, 0.0], model=model, **QUIET)
+    backend = SimBackend(scenario)
+    backend.reset(0)
+    with pytest.raises(BackendError, match=r"rigid obstacle 'rock'"):
+        backend.move_to(np.array([0.12, 0.06, 0.0]))  # the top edge would enter the rock by 20 mm
+    with pytest.raises(BackendError, match="reset"):
+        backend.capture()  # the backend stopped; an execution cannot go on
+    assert np.allclose(backend.reset(0).pose, [0.12, 0.03, 0.0])
+
+
+def test_a_move_through_a_thin_rigid_wall_is_caught_on_the_way():
+    # Start and goal are both clear of the 2 mm wall; the straight path crosses it.
+    scenario = make_scenario({"rock_wall": [0.02, 0.12, 0.20, 0.002]}, [0.12, 0.03, 0.0], **QUIET)
+    backend = SimBackend(scenario)
+    backend.reset(0)
+    with pytest.raises(BackendError, match=r"rigid obstacle 'rock_wall'"):
+        backend.move_to(np.array([0.12, 0.20, 0.0]))
+
+
+@pytest.mark.parametrize("x", [0.62, 3.0, 1e6])
+def test_a_target_off_the_map_is_refused_at_once(x):
+    backend = SimBackend(passage(**QUIET))
+    backend.reset(0)
+    with pytest.raises(BackendError, match="off the"):
+        backend.move_to(np.array([x, 0.025, 0.0]))  # 1e6 m would be ~1e10 physics steps
 
 
 # --------------------------------------------------------------------------- physics
@@ -371,6 +486,65 @@ def test_close_is_idempotent_and_final():
         backend.reset(0)
 
 
+class _ShrinkingMesh:
+    """A stand-in mesh engine (the XPBD contract): each block a loop of its outline
+    vertices (16 per edge) and a triangle fan from its centre; after every move every block has shrunk to
+    ``scale`` of its size about its centre."""
+
+    def __init__(self, polygons, scale):
+        rests, loops, tris, blocks, offset = [], [], [], [], 0
+        for b, poly in enumerate(polygons):
+            ring = np.concatenate([a + np.linspace(0, 1, 16, endpoint=False)[:, None] * (c - a)
+                                   for a, c in zip(poly, np.roll(poly, -1, axis=0))])
+            n = len(ring)
+            rests.append(np.vstack([ring, poly.mean(axis=0)]))  # the loop, then a centre
+            loops.append(np.arange(n) + offset)
+            tris += [(offset + n, offset + i, offset + (i + 1) % n) for i in range(n)]
+            blocks.append(np.full(n + 1, b))
+            offset += n + 1
+        self.rest, self.block = np.concatenate(rests), np.concatenate(blocks)
+        self.triangles, self.boundary_loops = np.array(tris, dtype=np.int64), loops
+        centres = np.array([p.mean(axis=0) for p in polygons])[self.block]
+        self.shrunk = centres + scale * (self.rest - centres)
+        self.x, self.robot = self.rest.copy(), np.zeros(3)
+
+    def reset(self, start):
+        self.x, self.robot = self.rest.copy(), np.asarray(start, dtype=float).copy()
+        return 0.0
+
+    def pose(self):
+        return self.robot.copy()
+
+    def positions(self):
+        return self.x.copy()
+
+    def move(self, goal, turn, steps):
+        self.robot = np.array([goal[0], goal[1], self.robot[2] + turn])
+        self.x = self.shrunk.copy()
+        return 0.01 * steps
+
+
+def test_a_mesh_engine_plugs_in_and_its_boundary_loops_are_drawn(monkeypatch):
+    from grc.backends.sim import backend as sim_backend
+
+    def factory(x):
+        engine = _ShrinkingMesh(x.foam.polygons, 0.8)
+        return engine, sim_backend.loop_mesh(engine.rest, engine.triangles, engine.block, engine.boundary_loops)
+
+    monkeypatch.setitem(sim_backend.ENGINES, "quasistatic", factory)
+    scenario = passage(model="quasistatic", **QUIET)
+    backend = SimBackend(scenario)
+    colour = scenario.camera.foam_bgr
+    first = backend.reset(0)
+    area = sum(polygon_area(b.polygon) for b in scenario.real.deformable_blocks()) * 1e6  # mm^2
+    assert foam_pixels(first.image, colour).sum() == pytest.approx(area, rel=0.01)  # the loops at rest
+    backend.move_to(np.array([0.135, 0.02, 0.0]))  # clear of the blocks; the stand-in shrinks them anyway
+    frame = backend.capture()
+    assert frame.truth["compressed_mm2"] == pytest.approx(0.36 * area, rel=1e-6)
+    assert foam_pixels(frame.image, colour).sum() == pytest.approx(0.64 * area, rel=0.01)
+    assert frame.truth["inverted_triangles"] == 0.0 and frame.truth["max_displacement_m"] > 0.01
+
+
 # --------------------------------------------------------------------------- checker
 
 
@@ -385,19 +559,22 @@ class _Faulty:
 
     name = "faulty"
 
-    def __init__(self, *, dtype=np.uint8, drift=0.0, random=False, miss=0.0):
+    def __init__(self, *, dtype=np.uint8, drift=0.0, random=False, miss=0.0, seeded=True):
         self.calibration = Calibration.scaled(1000.0, (0.24, 0.26))
-        self.dtype, self.drift, self.random, self.miss = dtype, drift, random, miss
+        self.dtype, self.drift, self.random, self.miss, self.seeded = dtype, drift, random, miss, seeded
         self.pose = np.zeros(3)
         self.calls = 0
+        self.seed = 0
 
     def reset(self, seed):
         self.pose = np.array([0.12, 0.025, 0.0])
         self.calls += 1
+        self.seed = seed if self.seeded else 0
         return self.capture()
 
     def capture(self):
         image = np.zeros((260, 240, 3), dtype=self.dtype)
+        image[1, 1] = self.seed % 256  # the seed shows (a noise draw, say)
         if self.random:
             image[0, 0] = self.calls % 256
         return Frame(image, self.pose.copy(), 0.0, {})
@@ -417,6 +594,7 @@ class _Faulty:
         ({"random": True}, "not deterministic"),
         ({"miss": 0.02}, "further than"),
         ({"drift": 1e-4}, "not deterministic"),
+        ({"seeded": False}, "the seed is ignored"),
     ],
 )
 def test_check_backend_finds_faults(fault, message):
@@ -424,6 +602,7 @@ def test_check_backend_finds_faults(fault, message):
     problems = check_backend(_Faulty(**fault), scenario)
     assert any(message in p for p in problems), problems
     assert check_backend(_Faulty(), scenario) == []
+    assert check_backend(_Faulty(seeded=False), scenario, seeded=False) == []  # a noiseless backend
     assert check_backend(object(), scenario)[0].startswith("does not implement")
 
 
@@ -454,3 +633,25 @@ def test_paper_scale_smoke():
     assert cpu < 6.0, f"{len(states)} states took {cpu:.2f} s of CPU"
     assert max(truth) > 300  # the passages were pushed through
     assert np.corrcoef(loss, truth)[0, 1] > 0.95
+
+
+def test_the_quasistatic_model_runs_without_pymunk():
+    # pymunk blocked: the quasi-static engine, the lattice and the camera must not need it.
+    code = (
+        "import sys; sys.modules['pymunk'] = None\n"
+        "import numpy as np\n"
+        "from grc.backends import load_scenario\n"
+        "from grc.backends.sim.backend import SimBackend\n"
+        "sc = load_scenario('scenarios/quick.yaml')\n"
+        "b = SimBackend(sc, model='quasistatic')\n"
+        "b.reset(0); b.move_to(np.asarray(sc.start) + [0.002, 0, 0])\n"
+        "print(b.capture().image.shape, 'pymunk' in sys.modules and sys.modules['pymunk'] is not None)\n"
+    )
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().endswith("False")

@@ -1,0 +1,216 @@
+"""The sim's top-down camera: foam outlines and the robot rendered over a fixed background.
+
+Ideal: pixel ``(u, v) = px_per_m * (x, y)``, pixel centres at integer coordinates. It sees
+the background, rigid obstacles (the background colour at half brightness), each foam
+block filled inside its *deformed outline*, then the robot on top, occluding; then seeded
+Gaussian noise (``camera.noise_std`` grey levels). Polygons are drawn inset by half a
+pixel, because ``cv2.fillPoly`` also fills the pixels an edge crosses: foam pixels x mm^2
+per pixel equal the foam area (within 0.6 %).
+
+A block's deformed outline comes from its engine in one of two forms (``Outline``):
+``ParticleOutline``, the block's true polygon resampled with each point displaced like
+its nearest boundary particles (the lattice engines: the undeformed frame shows exactly
+the real blocks), or ``LoopOutline``, an ordered boundary loop of mesh vertices (a mesh
+engine such as XPBD: the outline is the loop's vertices where they are).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from grc.core.geometry import inset_polygon, transform_points
+
+
+@dataclass(frozen=True, eq=False)
+class ParticleOutline:
+    """A block outline that follows particles: ``rest`` ``(q, 2)`` mm, each point moved
+    by the ``w``-weighted mean displacement of particles ``idx`` (both ``(q, k)``);
+    ``particles`` is the block's slice of the global particle arrays."""
+
+    rest: np.ndarray
+    idx: np.ndarray
+    w: np.ndarray
+    particles: slice
+
+    def key(self, pos: np.ndarray) -> np.ndarray:
+        """The positions the outline depends on (equal keys: equal outlines)."""
+        return pos[self.particles]
+
+    def deformed(self, pos: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
+        """The outline for particle positions ``pos`` (rest ``rest``), mm; ``None`` when
+        the block is exactly at rest (the cached rest polygon is drawn)."""
+        if np.array_equal(pos[self.particles], rest[self.particles]):
+            return None
+        return self.rest + np.einsum("qk,qkd->qd", self.w, pos[self.idx] - rest[self.idx])
+
+
+@dataclass(frozen=True, eq=False)
+class LoopOutline:
+    """A block outline that is an ordered, counter-clockwise loop of vertex indices."""
+
+    loop: np.ndarray
+
+    def key(self, pos: np.ndarray) -> np.ndarray:
+        """The positions the outline depends on (equal keys: equal outlines)."""
+        return pos[self.loop]
+
+    def deformed(self, pos: np.ndarray, rest: np.ndarray) -> np.ndarray | None:
+        """The loop's vertices at ``pos``, mm; ``None`` when they are all at rest."""
+        if np.array_equal(pos[self.loop], rest[self.loop]):
+            return None
+        return pos[self.loop]
+
+
+Outline = ParticleOutline | LoopOutline
+
+
+def rest_outline(outline: Outline, rest: np.ndarray) -> np.ndarray:
+    """The undeformed outline of a block, mm (``rest``: the engine's rest positions)."""
+    return outline.rest if isinstance(outline, ParticleOutline) else rest[outline.loop]
+
+
+class Camera:
+    """Renders frames of the sim (see the module docstring).
+
+    A frame is the *scene* (background, rigid obstacles, foam) with the robot filled on
+    top, then noise. The scene is cached between frames and only the bands of rows where
+    a block's drawn polygon changed are redrawn (a moving block's old and new rows; a
+    block asleep or at rest is not touched), in the same order as a full redraw, so the
+    pixels are those of one (``render(..., full=True)``, which tests compare). Fresh
+    noise is added to every pixel of every frame.
+
+    Parameters
+    ----------
+    spec : grc.scenario.CameraSpec
+        Colours (BGR), ``px_per_mm`` and ``noise_std`` (grey levels).
+    image_size : (int, int)
+        ``(width, height)``, pixels.
+    rigid : sequence of ndarray
+        Rigid obstacles, counter-clockwise, mm.
+    rest : sequence of ndarray
+        Each foam block's undeformed outline, counter-clockwise, mm.
+    body : ndarray, shape (k, 2)
+        The robot's drawn outline in its own frame, counter-clockwise, mm.
+    """
+
+    def __init__(self, spec, image_size: tuple[int, int], rigid, rest, body: np.ndarray):
+        self.spec = spec
+        w, h = image_size
+        self.shape = (h, w, 3)
+        self._scale = spec.px_per_mm * 16.0  # cv2 fixed point, shift = 4
+        self._half = 0.5 / spec.px_per_mm  # cv2.fillPoly also fills the pixels an edge crosses
+        colour = lambda c: tuple(int(v) for v in c)  # noqa: E731
+        self._foam_bgr, self._robot_bgr = colour(spec.foam_bgr), colour(spec.robot_bgr)
+        # What does not deform, inset once (insetting commutes with moving the robot).
+        rigid_px = [self._px(inset_polygon(p, self._half)) for p in rigid]
+        self._rest = [self._px(inset_polygon(p, self._half)) for p in rest]
+        self._body = inset_polygon(body, self._half)
+        self._base = np.empty(self.shape, dtype=np.uint8)  # background and rigid obstacles
+        self._base[:] = spec.background_bgr
+        if rigid_px:
+            half_bright = colour([c // 2 for c in spec.background_bgr])
+            cv2.fillPoly(self._base, rigid_px, half_bright, lineType=cv2.LINE_8, shift=4)
+        self._at_rest = self._base.copy()  # ... and every block at rest
+        self._draw(self._at_rest, self._rest, 0)
+        self._noise: tuple[np.ndarray, np.ndarray] | None = None
+        self._forget()
+
+    def _forget(self) -> None:
+        """Start from the scene at rest (a new episode)."""
+        self._scene = self._at_rest.copy()
+        self._drawn = list(self._rest)  # the polygon drawn in the scene per block, fixed point
+        self._seen: list[np.ndarray | None] = [None] * len(self._rest)  # the outline it came from
+
+    def _px(self, poly: np.ndarray) -> np.ndarray:
+        return np.rint(poly * self._scale).astype(np.int32)
+
+    def _draw(self, image: np.ndarray, blocks: list[np.ndarray], row: int, robot=None) -> None:
+        """Fill ``blocks`` then ``robot`` (fixed-point px) into ``image`` whose first row is
+        frame row ``row``. Moving by whole pixels (multiples of 16 in fixed point) leaves
+        cv2's integer rasterization unchanged."""
+        shift = np.array([0, row * 16], dtype=np.int32)
+        for poly in blocks:  # one call per block: overlapping blocks must not cancel out
+            cv2.fillPoly(image, [poly - shift if row else poly], self._foam_bgr, lineType=cv2.LINE_8, shift=4)
+        if robot is not None:
+            cv2.fillPoly(image, [robot - shift if row else robot], self._robot_bgr, lineType=cv2.LINE_8, shift=4)
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start an episode: the scene at rest, and the noise bank drawn from ``rng``
+        (nothing when noiseless)."""
+        self._forget()
+        if self.spec.noise_std > 0:
+            bank = np.rint(rng.normal(0.0, self.spec.noise_std, size=2 * int(np.prod(self.shape))))
+            # Split into saturating uint8 parts: image + up - down clips like the sensor (two
+            # uint8 passes are 10x faster than one cv2.add of int16 noise).
+            self._noise = (np.clip(bank, 0, 255).astype(np.uint8), np.clip(-bank, 0, 255).astype(np.uint8))
+        else:
+            self._noise = None
+
+    def render(self, outlines: list[np.ndarray | None], robot_pose: np.ndarray, rng: np.random.Generator,
+               full: bool = False) -> np.ndarray:
+        """A frame: ``outlines`` per foam block (mm, ``None`` at rest; pass the same array
+        object again for an outline that did not change), the robot at ``robot_pose``
+        ``[x mm, y mm, theta rad]``, noise drawn from ``rng``. ``full`` redraws the whole
+        frame (the reference the cached scene must match) and leaves the cache alone."""
+        polys = []
+        for b, o in enumerate(outlines):
+            if o is None:
+                polys.append(self._rest[b])
+            elif o is self._seen[b]:
+                polys.append(self._drawn[b])
+            else:
+                polys.append(self._px(inset_polygon(o, self._half)))
+        robot = self._px(transform_points(robot_pose, self._body))
+        if full:
+            image = self._base.copy()
+            self._draw(image, polys, 0, robot)
+        else:
+            self._update(polys)
+            self._seen = list(outlines)
+            image = self._scene.copy()
+            cv2.fillPoly(image, [robot], self._robot_bgr, lineType=cv2.LINE_8, shift=4)
+        if self._noise is None:
+            return image
+        # A window at a random offset into the reset's noise bank: fresh noise per frame
+        # without drawing h * w * 3 normals each time (5 ms at 420 x 580).
+        up, down = self._noise
+        n = image.size
+        start = int(rng.integers(0, len(up) - n + 1))
+        flat = image.reshape(-1, 1)
+        cv2.add(flat, up[start : start + n].reshape(-1, 1), dst=flat)
+        cv2.subtract(flat, down[start : start + n].reshape(-1, 1), dst=flat)
+        return image
+
+    def _update(self, polys: list[np.ndarray]) -> None:
+        """Redraw the scene's rows where a block's polygon changed."""
+        changed = [b for b, (new, old) in enumerate(zip(polys, self._drawn))
+                   if new is not old and not np.array_equal(new, old)]
+        if changed:
+            spans = [_rows(p) for p in polys]
+            y0 = min(min(spans[b][0], _rows(self._drawn[b])[0]) for b in changed)
+            y1 = max(max(spans[b][1], _rows(self._drawn[b])[1]) for b in changed)
+            # Grow the band until it cuts no polygon drawn in it: cv2 clips an edge that
+            # enters an image from above with other rounding than it steps it in a taller
+            # image (one pixel in 122 frames of the paper path, measured).
+            grown = True
+            while grown:
+                grown = False
+                for a, z in spans:
+                    if a < y1 and z > y0 and (a < y0 or z > y1):
+                        y0, y1, grown = min(y0, a), max(y1, z), True
+            y0, y1 = max(y0, 0), min(y1, self.shape[0])
+            if y1 > y0:
+                band = self._scene[y0:y1]
+                band[:] = self._base[y0:y1]
+                self._draw(band, [p for p, (a, z) in zip(polys, spans) if a < y1 and z > y0], y0)
+        self._drawn = polys
+
+
+def _rows(poly: np.ndarray) -> tuple[int, int]:
+    """Rows ``[y0, y1)`` that filling fixed-point ``poly`` can touch (a row's margin: cv2
+    fills every pixel an edge crosses)."""
+    ys = poly[:, 1]
+    return int(ys.min()) // 16 - 1, -(-int(ys.max()) // 16) + 2
