@@ -21,6 +21,7 @@ from mcap.reader import make_reader
 from grc.logs import channels as ch
 from grc import logs
 from grc.core.errors import LogError
+from grc.core.geometry import triangulate
 
 START_NS = 1_700_000_000_000_000_000
 SCENARIO = {"name": "quick", "world": {"width": 0.6, "height": 0.4}}
@@ -559,7 +560,7 @@ def test_triangulation_covers_star_polygons(radii):
     k = len(radii)
     angles = np.linspace(0, 2 * np.pi, k, endpoint=False)
     poly = np.c_[np.cos(angles), np.sin(angles)] * np.asarray(radii)[:, None]
-    tri = logs.triangulate(poly)
+    tri = triangulate(poly)
     x, y = poly[:, 0], poly[:, 1]
     area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
     a, b, c = poly[tri[:, 0]], poly[tri[:, 1]], poly[tri[:, 2]]

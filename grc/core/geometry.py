@@ -184,3 +184,59 @@ def round_corners(polygon, radius: float, points_per_corner: int = 4) -> np.ndar
         t = np.linspace(0.0, 1.0, points_per_corner)[:, None]
         out.append((1 - t) ** 2 * p0 + 2 * (1 - t) * t * cur + t**2 * p1)
     return np.concatenate(out, axis=0)
+
+
+# Ear clipping for display (Foxglove fills, sim outlines); one copy for all of grc.
+def triangulate(polygon) -> np.ndarray:
+    """Ear-clipping triangulation of a simple polygon, ``(k, 2)`` -> ``(k - 2, 3)`` indices.
+
+    Parameters
+    ----------
+    polygon : array_like
+        ``(k, 2)`` vertices, either orientation. Collinear vertices yield no triangle; a
+        self-intersecting polygon stops early (fewer triangles) rather than failing.
+
+    Returns
+    -------
+    ndarray
+        ``(t, 3)`` int vertex indices, each triangle counter-clockwise; ``t <= k - 2``.
+        For a simple polygon without collinear vertices the triangles tile it exactly.
+
+    >>> ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]])
+    >>> triangulate(ell).shape
+    (4, 3)
+    >>> sum(polygon_area(ell[t]) for t in triangulate(ell))
+    3.0
+    """
+    p = np.asarray(polygon, dtype=float).reshape(-1, 2)
+    if len(p) < 3:
+        return np.zeros((0, 3), dtype=int)
+    x, y = p[:, 0], p[:, 1]
+    signed = float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    idx = list(range(len(p))) if signed >= 0 else list(range(len(p)))[::-1]
+
+    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray):
+        return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (b[..., 0] - o[..., 0])
+
+    tris: list[tuple[int, int, int]] = []
+    while len(idx) > 3:
+        m = len(idx)
+        for k in range(m):
+            i0, i1, i2 = idx[k - 1], idx[k], idx[(k + 1) % m]
+            a, b, c = p[i0], p[i1], p[i2]
+            if cross(a, b, c) <= 0:
+                continue  # reflex or collinear corner
+            others = p[[j for j in idx if j not in (i0, i1, i2)]]
+            if len(others) and np.any(
+                (cross(a, b, others) >= 0) & (cross(b, c, others) >= 0) & (cross(c, a, others) >= 0)
+            ):
+                continue  # another vertex inside or on this ear
+            tris.append((i0, i1, i2))
+            del idx[k]
+            break
+        else:
+            break  # no ear left: degenerate remainder
+    if len(idx) == 3 and cross(p[idx[0]], p[idx[1]], p[idx[2]]) > 0:
+        tris.append((idx[0], idx[1], idx[2]))
+    return np.asarray(tris, dtype=int).reshape(-1, 3)
+
