@@ -81,7 +81,7 @@ def test_dataframe_reader_and_plain_mcap_reader(quick_logs):
 
     with open(out / "quick" / "open-loop" / "run-000.mcap", "rb") as f:
         topics = {c.topic for _, c, _ in make_reader(f).iter_messages()}
-    assert set(GRC_TOPICS) - {"/grc/truth"} <= topics
+    assert set(GRC_TOPICS) - {"/grc/truth", "/grc/replan"} <= topics
 
 
 def test_open_loop_follows_the_plan_and_grc_corrects(quick_logs):
@@ -250,7 +250,7 @@ def test_every_logged_message_validates_against_its_schema(quick_logs):
     seen = 0
     for spec in CHANNELS:
         messages = logs.read_topic(path, spec.topic)
-        assert messages or spec.topic == "/grc/truth", f"nothing on {spec.topic}"
+        assert messages or spec.topic in ("/grc/truth", "/grc/replan"), f"nothing on {spec.topic}"
         for m in messages[:20]:
             logs.validate(spec.topic, m)
             seen += 1

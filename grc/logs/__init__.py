@@ -41,12 +41,13 @@ from grc.logs.reader import (
     read_topic,
     summaries,
 )
+from grc.logs.records import Meta, Plan, Replan, Step, Summary
 from grc.logs.recover import recover
 from grc.logs.writer import RunWriter, validate
 
 __all__ = [
     "BASE_COLUMNS", "IMAGE_FORMATS", "JPEG_QUALITY", "PART_SUFFIX", "PNG_LEVEL", "RUN_GLOB",
-    "STATUS_INCOMPLETE", "SUMMARY_COLUMNS", "RunLog", "RunWriter", "Source", "__version__", "channels",
+    "STATUS_INCOMPLETE", "SUMMARY_COLUMNS", "Meta", "Plan", "Replan", "RunLog", "RunWriter", "Step", "Summary", "Source", "__version__", "channels",
     "completed_runs", "describe", "encode_image", "image_bytes", "is_complete", "part_path",
     "polygon_entity", "read", "read_meta", "read_plan", "read_run", "read_summary", "read_topic",
     "recover", "run_path", "summaries", "triangulate", "validate",

@@ -13,6 +13,10 @@ written from Foxglove's published definitions (github.com/foxglove/schemas,
 ``schemas/jsonschema``) so Foxglove recognises them by name and draws them; like the
 published ones they list properties and do not mark them required.
 
+The ``/grc/*`` schemas of meta, plan, step, summary and replan are derived from the
+dataclasses of ``grc.logs.records``. One concept (the contract) in one file, hence its
+length: most of it is Foxglove's published schemas, transcribed.
+
 Pure data: no I/O, no mcap, no numpy.
 """
 
@@ -20,6 +24,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
+
+from grc.logs.records import STATUS_ABORTED, STATUS_COMPLETE, Meta, Plan, Replan, Step, Summary, record_schema
 
 JSON = "json"  # MCAP message encoding
 JSONSCHEMA = "jsonschema"  # MCAP schema encoding
@@ -30,6 +36,7 @@ META = "/grc/meta"
 PLAN = "/grc/plan"
 STEP = "/grc/step"
 SUMMARY = "/grc/summary"
+REPLAN = "/grc/replan"
 TRUTH = "/grc/truth"
 CAMERA = "/grc/camera"
 SCENE = "/grc/scene"
@@ -39,11 +46,9 @@ POSE_REACHED = "/grc/pose/reached"
 GRID = "/grc/grid"
 
 #: The contract's own channels (everything the report reads), in write order.
-GRC_TOPICS = (META, PLAN, STEP, TRUTH, SUMMARY)
+GRC_TOPICS = (META, PLAN, STEP, TRUTH, REPLAN, SUMMARY)
 POSE_TOPICS = (POSE_PLANNED, POSE_COMMANDED, POSE_REACHED)
 
-STATUS_COMPLETE = "complete"
-STATUS_ABORTED = "aborted"
 
 # Foxglove enum values used by the writer.
 LINE_STRIP, LINE_LOOP, LINE_LIST = 0, 1, 2
@@ -53,24 +58,6 @@ FLOAT32 = 7  # foxglove.NumericType
 # ---------------------------------------------------------------- building blocks
 def _num(description: str = "") -> dict[str, Any]:
     return {"type": "number", "description": description} if description else {"type": "number"}
-
-
-def _nullable_num(description: str) -> dict[str, Any]:
-    return {"type": ["number", "null"], "description": description}
-
-
-def _pose3(description: str, nullable: bool = False) -> dict[str, Any]:
-    """A configuration ``[x, y, theta]``: metres, metres, radians."""
-    schema: dict[str, Any] = {
-        "type": "array",
-        "items": {"type": "number"},
-        "minItems": 3,
-        "maxItems": 3,
-        "description": description,
-    }
-    if nullable:
-        schema = {"oneOf": [schema, {"type": "null"}], "description": description}
-    return schema
 
 
 def _time(description: str) -> dict[str, Any]:
@@ -472,115 +459,12 @@ def _grc(title: str, description: str, required: list[str], properties: dict[str
     }
 
 
-META_SCHEMA = _grc(
-    "grc.Meta",
-    "Once, first: what was run. Everything needed to reproduce the execution.",
-    ["scenario", "scenario_sha256", "controller", "backend", "seed", "run", "grc_version"],
-    {
-        "scenario": {"type": "object", "description": "The resolved scenario (every default filled in)"},
-        "scenario_sha256": {
-            "type": "string",
-            "pattern": "^[0-9a-f]{64}$",
-            "description": "SHA-256 (hex) of the resolved scenario",
-        },
-        "controller": {
-            "type": "object",
-            "required": ["name", "kind", "lookahead", "alpha", "metric"],
-            "properties": {
-                "name": {"type": "string", "description": "Name as given in the scenario"},
-                "kind": {"type": "string", "description": "open_loop, grc, grc_damped, ..."},
-                "lookahead": {
-                    "enum": [0, 1, None],
-                    "description": "0: gradient at Q_{n-1}; 1: at Q_n; null: no gradient used",
-                },
-                "alpha": _nullable_num("Bound 1: |Q*_n - Q_n| <= alpha |Q_n - Q_{n-1}|"),
-                "metric": {
-                    "type": "array",
-                    "items": {"type": "number", "exclusiveMinimum": 0},
-                    "minItems": 3,
-                    "maxItems": 3,
-                    "description": "[1, 1, L]: the controller works in (x, y, L theta); L in m/rad",
-                },
-            },
-            "additionalProperties": True,
-        },
-        "backend": {"type": "string", "description": "sim, pr2, ..."},
-        "seed": {"type": "integer", "description": "Seed of this execution's random generator"},
-        "run": {"type": "integer", "minimum": 0, "description": "Repetition index (the NNN of run-NNN)"},
-        "grc_version": {"type": "string"},
-    },
-)
-
-PLAN_SCHEMA = _grc(
-    "grc.Plan",
-    "Once: the planned path Q_0..Q_N on the model world.",
-    ["states", "planned_cost", "passages", "stats"],
-    {
-        "states": {
-            "type": "array",
-            "items": _pose3("Q_n = [x, y, theta] (m, m, rad)"),
-            "minItems": 1,
-        },
-        "planned_cost": {
-            "type": "array",
-            "items": {"type": "number"},
-            "description": "Model cost (mm^2 of overlap) at each state, same length as states",
-        },
-        "passages": {
-            "type": "array",
-            "items": {
-                "type": "object",
-                "required": ["name", "first", "last"],
-                "properties": {
-                    "name": {"type": "string"},
-                    "first": {"type": "integer", "minimum": 0, "description": "First state index"},
-                    "last": {"type": "integer", "minimum": 0, "description": "Last state index (inclusive)"},
-                },
-            },
-            "description": "High-cost passages as inclusive state-index ranges",
-        },
-        "stats": {"type": "object", "description": "Planner figures (length, cost, expansions, ...)"},
-    },
-)
-
-STEP_SCHEMA = _grc(
-    "grc.Step",
-    "One per executed state n = 1..N.",
-    [
-        "n", "planned", "target", "reached", "gradient", "gradient_at", "correction",
-        "bounded", "back_projected", "cost", "cumulative", "planned_cost", "t",
-    ],
-    {
-        "n": {"type": "integer", "minimum": 0, "description": "State index"},
-        "planned": _pose3("Q_n, the planned state"),
-        "target": _pose3("Q*_n, the commanded state"),
-        "reached": _pose3("The measured pose after the move"),
-        "gradient": _pose3("Config-space cost gradient (x, y, theta); null if none taken", nullable=True),
-        "gradient_at": _pose3("The pose the gradient was taken at; null if none taken", nullable=True),
-        "correction": _num("|Q*_n - Q_n| in the metric"),
-        "bounded": {"type": "boolean", "description": "Bound 1 (alpha) acted"},
-        "back_projected": {"type": "boolean", "description": "Bound 2 (next hyperplane) acted"},
-        "cost": _num("Incremental cost at this state, mm^2"),
-        "cumulative": _num("Running sum of cost, mm^2"),
-        "planned_cost": _num("Model cost at Q_n, mm^2"),
-        "t": _num("Backend clock, seconds since reset"),
-    },
-)
-
-SUMMARY_SCHEMA = _grc(
-    "grc.Summary",
-    "Last message: how the execution ended.",
-    ["status", "reason", "total_cost", "steps", "wall_s", "peak_penetration", "oscillation"],
-    {
-        "status": {"enum": [STATUS_COMPLETE, STATUS_ABORTED]},
-        "reason": {"type": ["string", "null"], "description": "Why it was aborted; null or '' if complete"},
-        "total_cost": _num("Sum of incremental costs, mm^2"),
-        "steps": {"type": "integer", "minimum": 0, "description": "States executed"},
-        "wall_s": _num("Wall-clock duration, seconds"),
-        "peak_penetration": _nullable_num("Deepest point of the footprint inside the undeformed foam (reference frame), m"),
-        "oscillation": _nullable_num("Oscillation measure of the corrections"),
-    },
-)
+# The contract's own messages: schemas derived from the record dataclasses (one source).
+META_SCHEMA = record_schema(Meta)
+PLAN_SCHEMA = record_schema(Plan)
+STEP_SCHEMA = record_schema(Step)
+SUMMARY_SCHEMA = record_schema(Summary)
+REPLAN_SCHEMA = record_schema(Replan)
 
 TRUTH_SCHEMA = _grc(
     "grc.Truth",
@@ -622,6 +506,8 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec(POSE_COMMANDED, "foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA, "Q*_n"),
     ChannelSpec(POSE_REACHED, "foxglove.PoseInFrame", POSE_IN_FRAME_SCHEMA, "measured pose"),
     ChannelSpec(GRID, "foxglove.Grid", GRID_SCHEMA, "the model grid", once=True),
+    # New channels go last so the channel ids of older ones stay as they were.
+    ChannelSpec(REPLAN, "grc.Replan", REPLAN_SCHEMA, "one per re-plan"),
 )
 
 BY_TOPIC: dict[str, ChannelSpec] = {spec.topic: spec for spec in CHANNELS}

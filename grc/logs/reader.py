@@ -36,7 +36,7 @@ class RunLog:
     """One execution's log, decoded.
 
     ``meta``, ``plan``, ``summary``: the contract's once-messages (None if absent).
-    ``steps``, ``truth``: in write order. ``counts``: messages per topic in the file
+    ``steps``, ``truth``, ``replans``: in write order. ``counts``: messages per topic in the file
     (every channel, read or not). ``schemas``: topic -> schema name. ``indexed``: read
     through the footer's index (False: streamed, e.g. a killed writer's prefix).
     ``file``: where it was read from.
@@ -51,6 +51,7 @@ class RunLog:
     schemas: dict[str, str] = field(default_factory=dict)
     indexed: bool = True
     file: str | None = None
+    replans: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def complete(self) -> bool:
@@ -73,6 +74,7 @@ def _load(source: Source, topics: Iterable[str] | None = ch.GRC_TOPICS) -> RunLo
     once: dict[str, Any] = {}
     steps: list[dict[str, Any]] = []
     truth: list[dict[str, Any]] = []
+    replans: list[dict[str, Any]] = []
     for topic, message in raw.messages:
         if topic not in ch.GRC_TOPICS:
             continue
@@ -81,11 +83,13 @@ def _load(source: Source, topics: Iterable[str] | None = ch.GRC_TOPICS) -> RunLo
             steps.append(obj)
         elif topic == ch.TRUTH:
             truth.append(obj)
+        elif topic == ch.REPLAN:
+            replans.append(obj)
         else:
             once.setdefault(topic, obj)
     return RunLog(
         meta=once.get(ch.META), plan=once.get(ch.PLAN), steps=steps, summary=once.get(ch.SUMMARY),
-        truth=truth, counts=raw.counts, schemas=raw.schemas, indexed=raw.indexed, file=name,
+        truth=truth, counts=raw.counts, schemas=raw.schemas, indexed=raw.indexed, file=name, replans=replans,
     )
 
 

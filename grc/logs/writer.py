@@ -26,7 +26,9 @@ from grc.logs import channels as ch
 from grc.logs import foxglove
 from grc.logs.layout import PART_SUFFIX, part_path
 from grc.logs.mcapio import fsync_dir
+from grc.logs.records import Meta, Plan, Replan, Step, Summary
 
+_RECORD_OF = {ch.META: Meta, ch.PLAN: Plan, ch.STEP: Step, ch.SUMMARY: Summary, ch.REPLAN: Replan}
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
@@ -92,6 +94,18 @@ def validate(topic: str, message: Mapping[str, Any]) -> None:
     if error is not None:
         where = "/".join(str(p) for p in error.absolute_path) or "(top level)"
         raise LogError(f"{topic}: {where}: {error.message}")
+
+
+def _mapping(topic: str, message: Any) -> Any:
+    """A record's message (keys in field order), a mapping as it is; ``LogError`` for a
+    record of another channel."""
+    if isinstance(message, (Meta, Plan, Step, Summary, Replan)):
+        expected = _RECORD_OF.get(topic)
+        if not isinstance(message, expected or ()):
+            raise LogError(f"{topic}: expected a {getattr(expected, '__name__', 'mapping')} record, "
+                           f"got {type(message).__name__}")
+        return message.message()
+    return message
 
 
 # ---------------------------------------------------------------- writer
@@ -245,39 +259,43 @@ class RunWriter:
             raise LogError(f"{self.part_path}: cannot write: {err.strerror or err}") from None
 
     # -- the contract's channels
-    def meta(self, meta: Mapping[str, Any]) -> None:
+    def meta(self, meta: Meta | Mapping[str, Any]) -> None:
         """``/grc/meta`` (first, once). ``grc_version`` is filled in if absent.
 
         Parameters
         ----------
-        meta : mapping
-            ``scenario``, ``scenario_sha256``, ``controller``, ``backend``, ``seed``,
-            ``run`` (+ free fields).
+        meta : Meta or mapping
+            A ``Meta`` record, or a mapping with ``scenario``, ``scenario_sha256``,
+            ``controller``, ``backend``, ``seed``, ``run`` (+ free fields).
         """
+        meta = _mapping(ch.META, meta)
         if not isinstance(meta, Mapping):
             raise LogError(f"{ch.META}: message must be a mapping, got {type(meta).__name__}")
         self._write(ch.META, {"grc_version": __version__, **meta}, self.start_ns)
         self._flush()
 
-    def plan(self, plan: Mapping[str, Any]) -> None:
+    def plan(self, plan: Plan | Mapping[str, Any]) -> None:
         """``/grc/plan`` (once).
 
         Parameters
         ----------
-        plan : mapping
-            ``states``, ``planned_cost``, ``passages``, ``stats`` (+ free fields).
+        plan : Plan or mapping
+            A ``Plan`` record, or ``states``, ``planned_cost``, ``passages``, ``stats``
+            (+ free fields).
         """
-        self._write(ch.PLAN, plan, self._last_ns)
+        self._write(ch.PLAN, _mapping(ch.PLAN, plan), self._last_ns)
         self._flush()
 
-    def step(self, step: Mapping[str, Any]) -> None:
+    def step(self, step: Step | Mapping[str, Any]) -> None:
         """``/grc/step`` for one executed state, logged at its ``t``; then flush.
 
         Parameters
         ----------
-        step : mapping
-            The contract's step keys (``n``, ``planned``, ..., ``t``) + free fields.
+        step : Step or mapping
+            A ``Step`` record, or the contract's step keys (``n``, ``planned``, ...,
+            ``t``) + free fields.
         """
+        step = _mapping(ch.STEP, step)
         self._write(ch.STEP, step, self._ns(_t_of(step)))
         self._flush(sync=self._fsync_steps)
 
@@ -291,16 +309,31 @@ class RunWriter:
         """
         self._write(ch.TRUTH, truth, self._ns(_t_of(truth)))
 
-    def summary(self, summary: Mapping[str, Any]) -> None:
+    def summary(self, summary: Summary | Mapping[str, Any]) -> None:
         """``/grc/summary`` (last); the file is renamed on ``close``.
 
         Parameters
         ----------
-        summary : mapping
-            ``status`` (``complete`` or ``aborted``), ``reason``, ``total_cost``,
-            ``steps``, ``wall_s``, ``peak_penetration``, ``oscillation`` (+ free fields).
+        summary : Summary or mapping
+            A ``Summary`` record, or ``status`` (``complete`` or ``aborted``), ``reason``,
+            ``total_cost``, ``steps``, ``wall_s``, ``peak_penetration``, ``oscillation``
+            (+ free fields).
         """
-        self._write(ch.SUMMARY, summary, self._last_ns)
+        self._write(ch.SUMMARY, _mapping(ch.SUMMARY, summary), self._last_ns)
+        self._flush()
+
+    def replan(self, replan: Replan | Mapping[str, Any], t: float | None = None) -> None:
+        """``/grc/replan``: one re-plan (re-planning controllers); then flush.
+
+        Parameters
+        ----------
+        replan : Replan or mapping
+            A ``Replan`` record, or ``n``, ``reason``, ``predicted_cost``,
+            ``planned_cost``, ``states``, ``planning_s`` (+ free fields).
+        t : float, optional
+            Backend seconds (default: the latest log time).
+        """
+        self._write(ch.REPLAN, _mapping(ch.REPLAN, replan), self._ns(t))
         self._flush()
 
     # -- Foxglove channels

@@ -35,6 +35,7 @@ from grc.backends import Backend
 from grc.core.frame import Frame
 from grc.core.errors import BackendError, GrcError
 from grc.core.geometry import transform_points, wrap_angle
+from grc.logs import records
 from grc.plan import Plan
 from grc.scenario import Scenario
 
@@ -147,8 +148,9 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
             commanded = float((step.target[:2] - path[n, :2]) @ normals[n])
             laterals.append(lateral)
             if writer is not None:
-                _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, commanded,
-                          depth, camera_every, footprint)
+                record = _step_record(n, path, plan, step, reached, view, frame.t, cumulative=cumulative,
+                                      lateral=lateral, commanded=commanded, penetration=depth)
+                _log_step(writer, record, frame, camera_every, footprint)
                 t = timings.add("logging", t)
             if check_cost is not None:
                 check_cost(cost)  # after logging: the state that spiked is in the log
@@ -161,17 +163,17 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
                        oscillation=total_variation(np.asarray(laterals)), timing=dict(timings.seconds))
     if writer is not None:
         writer.summary(summary)
-    return summary
+    return summary.message()
 
 
 def _summary(status: str, reason: str, planned_states: int, seed: int, run: int, *, total_cost: float = 0.0,
              steps: int = 0, wall_s: float = 0.0, peak_penetration: float = 0.0, oscillation: float = 0.0,
-             timing: dict[str, float] | None = None) -> dict[str, Any]:
-    """The ``/grc/summary`` message (contract keys first)."""
-    return {"status": status, "reason": reason, "total_cost": total_cost, "steps": steps,
-            "planned_states": planned_states, "wall_s": wall_s, "peak_penetration": peak_penetration,
-            "oscillation": oscillation, "timing": timing if timing is not None else dict.fromkeys(TIMERS, 0.0),
-            "seed": seed, "run": run}
+             timing: dict[str, float] | None = None) -> records.Summary:
+    """The ``/grc/summary`` record."""
+    return records.Summary(status=status, reason=reason, total_cost=total_cost, steps=steps,
+                           planned_states=planned_states, wall_s=wall_s, peak_penetration=peak_penetration,
+                           oscillation=oscillation,
+                           timing=timing if timing is not None else dict.fromkeys(TIMERS, 0.0), seed=seed, run=run)
 
 
 def _gradients(view, samples, query, settings, metric) -> np.ndarray:
@@ -191,24 +193,17 @@ def _penetration(undeformed, footprint: np.ndarray, pose: np.ndarray) -> float:
     return float(max(0.0, -s[valid].min())) if valid.any() else 0.0
 
 
-def _meta(scenario: Scenario, spec: control.ControllerSpec, backend_name: str, seed: int, run: int) -> dict[str, Any]:
-    return {
-        "scenario": scenario.resolved,
-        "scenario_sha256": scenario.sha256,
-        "scenario_name": scenario.name,
-        "controller": spec.to_meta(3),
-        "backend": backend_name,
-        "seed": seed,
-        "run": run,
-        "grc_version": __version__,
-        "units": {"length": "m", "angle": "rad", "cost": "mm^2"},
-    }
+def _meta(scenario: Scenario, spec: control.ControllerSpec, backend_name: str, seed: int, run: int) -> records.Meta:
+    """The ``/grc/meta`` record of one execution."""
+    return records.Meta(scenario=scenario.resolved, scenario_sha256=scenario.sha256, scenario_name=scenario.name,
+                        controller=spec.to_meta(3), backend=backend_name, seed=seed, run=run,
+                        grc_version=__version__, units=dict(records.UNITS))
 
 
 def _log_start(writer, scenario: Scenario, plan: Plan, frame: Frame, backend: Backend) -> None:
-    writer.plan({"states": plan.states.tolist(), "planned_cost": plan.planned_cost.tolist(),
-                 "passages": plan.passages, "stats": plan.stats, "length": plan.length, "cost": plan.cost,
-                 "value": plan.value, "w": plan.w})
+    writer.plan(records.Plan(states=plan.states.tolist(), planned_cost=plan.planned_cost.tolist(),
+                             passages=plan.passages, stats=plan.stats, length=plan.length, cost=plan.cost,
+                             value=plan.value, w=plan.w))
     from grc.core.world import rasterize
 
     grids = rasterize(scenario.model)
@@ -218,38 +213,31 @@ def _log_start(writer, scenario: Scenario, plan: Plan, frame: Frame, backend: Ba
     writer.image(frame.image, "jpeg", frame.t)
 
 
-def _log_step(writer, n, path, step, reached, frame, view, cost, cumulative, plan, lateral, commanded, depth,
-              camera_every, footprint) -> None:
-    if frame.truth:
-        writer.truth({"n": n, **frame.truth})
-    if camera_every and n % camera_every == 0:
-        writer.image(frame.image, "jpeg", frame.t)
-        writer.scene(frame.t, robot=transform_points(reached, footprint))
-    writer.poses(path[n], step.target, reached, frame.t)
+def _step_record(n: int, path: np.ndarray, plan: Plan, step: control.Step, reached: np.ndarray,
+                 view: perception.View, t: float, *, cumulative: float, lateral: float, commanded: float,
+                 penetration: float) -> records.Step:
+    """The ``/grc/step`` record of state ``n`` (units and signs: ``grc.logs.records.Step``)."""
     planned_cost = float(plan.planned_cost[n]) if n < len(plan.planned_cost) else 0.0
-    writer.step({
-        "n": n,
-        "planned": path[n].tolist(),
-        "target": step.target.tolist(),
-        "reached": reached.tolist(),
-        "gradient": step.gradient.tolist(),
-        "gradient_at": step.gradient_at.tolist(),
-        "correction": float(step.correction),
-        "bounded": bool(step.bounded),
-        "back_projected": bool(step.back_projected),
-        "cost": cost,
-        "cumulative": cumulative,
-        "planned_cost": planned_cost,
-        "t": float(frame.t),
-        "lateral": lateral,
-        "commanded_lateral": commanded,
-        "penetration": depth,
-        "heading_error": float(wrap_angle(reached[2] - path[n, 2])),
-        "visible_area": float(view.area_mm2),
-        "raw_cost": float(view.raw_cost_mm2),
-        "gradient_valid": bool(step.gradient_valid),
-        "degenerate": bool(step.degenerate),
-    })
+    return records.Step(
+        n=n, planned=path[n].tolist(), target=step.target.tolist(), reached=reached.tolist(),
+        gradient=step.gradient.tolist(), gradient_at=step.gradient_at.tolist(), correction=float(step.correction),
+        bounded=bool(step.bounded), back_projected=bool(step.back_projected), cost=float(view.cost_mm2),
+        cumulative=cumulative, planned_cost=planned_cost, t=float(t), lateral=lateral, commanded_lateral=commanded,
+        penetration=penetration, heading_error=float(wrap_angle(reached[2] - path[n, 2])),
+        visible_area=float(view.area_mm2), raw_cost=float(view.raw_cost_mm2),
+        gradient_valid=bool(step.gradient_valid), degenerate=bool(step.degenerate),
+    )
+
+
+def _log_step(writer, record: records.Step, frame: Frame, camera_every: int, footprint: np.ndarray) -> None:
+    """Write state ``record.n``: truth, a camera frame and scene every ``camera_every``, poses, then the step."""
+    if frame.truth:
+        writer.truth({"n": record.n, **frame.truth})
+    if camera_every and record.n % camera_every == 0:
+        writer.image(frame.image, "jpeg", frame.t)
+        writer.scene(frame.t, robot=transform_points(record.reached, footprint))
+    writer.poses(record.planned, record.target, record.reached, frame.t)
+    writer.step(record)
 
 
 def execute_logged(scenario: Scenario, plan: Plan, task, options) -> dict[str, Any]:
@@ -271,7 +259,7 @@ def execute_logged(scenario: Scenario, plan: Plan, task, options) -> dict[str, A
         if backend is None:
             summary = _summary("aborted", f"backend: {error}", len(plan.states) - 1, task.seed, task.run)
             writer.summary(summary)
-            return summary
+            return summary.message()
         try:
             return execute(scenario, plan, spec, backend, task.seed, writer=writer, run=task.run,
                            camera_every=options.camera_every, timeout=options.timeout)
