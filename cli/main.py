@@ -280,12 +280,17 @@ def logs_show(run_file: str) -> None:
 
 @logs.command("recover")
 @click.argument("run_file", metavar="RUN.mcap", type=click.Path(exists=True, dir_okay=False))
-@click.option("--out", type=click.Path(dir_okay=False), help="Where to write (default: beside it, .recovered.mcap).")
-def logs_recover(run_file: str, out: str | None) -> None:
-    """Rebuild the index of a truncated log (e.g. a .part left by a killed run)."""
+@click.option("--out", type=click.Path(dir_okay=False),
+              help="Where to write (default: run-NNN.mcap for a .part holding its summary, else "
+                   "recovered-<name>.mcap beside it).")
+@click.option("--force", is_flag=True, help="Replace --out (or the default target) if it exists.")
+def logs_recover(run_file: str, out: str | None, force: bool) -> None:
+    """Rebuild a truncated or damaged log as a new file (e.g. a .part left by a killed run).
+
+    The input is never modified; nothing is written if the result would lose messages."""
     from grc import logs as grc_logs
 
-    click.echo(f"recovered -> {grc_logs.recover(run_file, out)}")
+    click.echo(f"recovered -> {grc_logs.recover(run_file, out, force=force)}")
 
 
 # ---------------------------------------------------------------- serve-sim

@@ -61,3 +61,10 @@ class BaselineError(GrcError):
     """The baseline file is missing, unreadable or not a grc baseline. Exit status 2."""
 
     exit_code = 2
+
+
+class LogInputError(LogError):
+    """A log path that may not be used as asked: not a regular file (a FIFO, a device), or
+    a recovery target that exists or is the input. Exit status 2 (nothing is written)."""
+
+    exit_code = 2

@@ -40,6 +40,7 @@ from grc.logs.reader import (
     read_summary,
     read_topic,
     summaries,
+    verify,
 )
 from grc.logs.records import Meta, Plan, Replan, Step, Summary
 from grc.logs.recover import recover
@@ -50,5 +51,5 @@ __all__ = [
     "STATUS_INCOMPLETE", "SUMMARY_COLUMNS", "Meta", "Plan", "Replan", "RunLog", "RunWriter", "Step", "Summary", "Source", "__version__", "channels",
     "completed_runs", "describe", "encode_image", "image_bytes", "is_complete", "part_path",
     "polygon_entity", "read", "read_meta", "read_plan", "read_run", "read_summary", "read_topic",
-    "recover", "run_path", "summaries", "triangulate", "validate",
+    "recover", "run_path", "summaries", "triangulate", "validate", "verify",
 ]

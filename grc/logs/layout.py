@@ -106,9 +106,9 @@ def log_files(source: Source, include_partial: bool) -> list[Source]:
         if include_partial:
             found += list(path.rglob(RUN_GLOB + PART_SUFFIX))
         return sorted(found)
-    if path.is_file():
-        return [path]
-    raise LogError(f"{path}: no such log file or folder")
+    if not os.path.lexists(path):
+        raise LogError(f"{path}: no such log file or folder")
+    return [mcapio.regular_file(path)]  # a FIFO or device is refused here, never opened
 
 
 def identity_from_path(file: str | None) -> dict[str, Any]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import stat
 import struct
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -23,7 +24,7 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 
-from grc.core.errors import LogError
+from grc.core.errors import LogError, LogInputError
 
 Source = Union[str, "os.PathLike[str]", IO[bytes]]
 
@@ -37,16 +38,65 @@ except ImportError:  # pragma: no cover - zstandard ships with mcap's default ex
 CORRUPT = (McapError, struct.error, ValueError, RuntimeError, _ZstdError)
 
 
+def regular_file(path: str | os.PathLike[str]) -> Path:
+    """``path`` if it names a regular file (symlinks followed); ``LogError`` otherwise.
+
+    Checked with ``os.stat`` before anything opens the path, so a FIFO, a device or a
+    socket is refused without being opened (opening a FIFO for reading blocks until a
+    writer appears; a device may never end).
+
+    Parameters
+    ----------
+    path : path
+        A log path.
+    """
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as err:
+        raise LogError(f"{path}: cannot open log: {err.strerror or err}") from None
+    if not stat.S_ISREG(mode):
+        raise LogInputError(f"{path}: not a regular file ({_kind(mode)}); refusing to read it")
+    return path
+
+
+def _kind(mode: int) -> str:
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def open_regular(path: str | os.PathLike[str]) -> IO[bytes]:
+    """Open a regular file for binary reading; refuse anything else without blocking.
+
+    ``O_NONBLOCK`` makes the open itself return at once even if the path was swapped
+    for a FIFO after the ``stat``; the ``fstat`` of the opened descriptor then refuses it.
+
+    Parameters
+    ----------
+    path : path
+        A log path.
+    """
+    path = regular_file(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_BINARY", 0))
+    except OSError as err:
+        raise LogError(f"{path}: cannot open log: {err.strerror or err}") from None
+    mode = os.fstat(fd).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(fd)
+        raise LogInputError(f"{path}: not a regular file ({_kind(mode)}); refusing to read it")
+    return os.fdopen(fd, "rb")
+
+
 @contextmanager
 def opened(source: Source) -> Iterator[tuple[IO[bytes], str]]:
-    """``(seekable binary stream, name)`` over a log path or stream."""
+    """``(seekable binary stream, name)`` over a log path (regular files only) or stream."""
     if isinstance(source, (str, os.PathLike)):
         path = Path(source)
-        try:
-            f = open(path, "rb")
-        except OSError as err:
-            raise LogError(f"{path}: cannot open log: {err.strerror or err}") from None
-        with f:
+        with open_regular(path) as f:
             yield f, str(path)
     else:
         name = getattr(source, "name", None)
@@ -88,13 +138,17 @@ def complete_prefix(data: bytes) -> int:
     return pos
 
 
-def stream_records(stream: IO[bytes], name: str) -> Iterator[Any]:
-    """Every whole record of a possibly truncated MCAP, in file order."""
+def stream_records(stream: IO[bytes], name: str, validate_crcs: bool = False) -> Iterator[Any]:
+    """Every whole record of a possibly truncated MCAP, in file order.
+
+    ``validate_crcs``: check each chunk's CRC, so a flipped byte inside a chunk is an
+    error (``LogError``) rather than a silently different message.
+    """
     data = stream.read()
     if data[: len(MAGIC)] != MAGIC:
         raise LogError(f"{name}: not an MCAP file (or truncated before its header)")
     end = complete_prefix(data)
-    reader = StreamReader(io.BytesIO(data[:end]))
+    reader = StreamReader(io.BytesIO(data[:end]), validate_crcs=validate_crcs)
     try:
         yield from reader.records
     except EndOfFile:

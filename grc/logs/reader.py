@@ -11,6 +11,7 @@ the functions that build DataFrames.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -153,6 +154,73 @@ def read_topic(source: Source, topic: str) -> list[dict[str, Any]]:
     with mcapio.opened(source) as (stream, name):
         raw = mcapio.raw(stream, name, (topic,))
     return [mcapio.decode(m, topic, name) for t, m in raw.messages if t == topic]
+
+
+def verify(log: RunLog, rtol: float = 1e-6) -> list[str]:
+    """Contradictions inside one run log, as short sentences (empty: consistent).
+
+    Checked: a meta and a summary are present; step indices are 1..k in order with none
+    missing or duplicated; the summary's ``steps`` equals the steps logged, and a
+    complete run executed every planned state; the summary's ``total_cost`` is a number
+    on a complete run and equals the sum of the step costs (and the last step's
+    ``cumulative``) within ``rtol``; no step cost is null.
+
+    Parameters
+    ----------
+    log : RunLog
+        A log as ``read_run`` returns it.
+    rtol : float
+        Relative tolerance of the cost sums (absolute floor 1e-9 mm^2).
+
+    Returns
+    -------
+    list of str
+        One line per problem, naming the file.
+    """
+    where = log.file or "<stream>"
+    problems: list[str] = []
+    if log.meta is None:
+        problems.append(f"{ch.META} is missing")
+    ns = [s.get("n") for s in log.steps]
+    expected = list(range(1, len(ns) + 1))
+    if ns != expected:
+        duplicated = sorted({n for n in ns if isinstance(n, int) and ns.count(n) > 1})
+        missing = sorted(set(range(1, max([n for n in ns if isinstance(n, int)], default=0) + 1)) - set(ns))
+        problems.append(f"step indices are not 1..{len(ns)} in order"
+                        + (f"; duplicated: {duplicated[:5]}" if duplicated else "")
+                        + (f"; missing: {missing[:5]}" if missing else ""))
+    costs = [s.get("cost") for s in log.steps]
+    nulls = [s.get("n") for s, c in zip(log.steps, costs) if not _is_real(c)]
+    if nulls:
+        problems.append(f"{len(nulls)} step cost(s) are null or not numbers (n = {nulls[:5]})")
+    summary = log.summary
+    if summary is None:
+        problems.append(f"{ch.SUMMARY} is missing: the run did not finish")
+        return [f"{where}: {p}" for p in problems]
+    status = summary.get("status")
+    total = summary.get("total_cost")
+    if summary.get("steps") != len(log.steps):
+        problems.append(f"summary says {summary.get('steps')} steps, the log holds {len(log.steps)}")
+    planned = summary.get("planned_states")
+    if planned is None and log.plan is not None and not log.replans:  # a re-plan makes /grc/plan stale
+        planned = len(log.plan.get("states") or []) - 1
+    if status == ch.STATUS_COMPLETE and isinstance(planned, int) and len(log.steps) != planned:
+        problems.append(f"complete, but {len(log.steps)} of {planned} planned states were logged")
+    if not _is_real(total):
+        if status == ch.STATUS_COMPLETE:
+            problems.append(f"complete, but total_cost is {total!r}")
+    elif not nulls:
+        summed = math.fsum(costs)
+        if not math.isclose(total, summed, rel_tol=rtol, abs_tol=1e-9):
+            problems.append(f"total_cost {total:.6g} mm^2 is not the sum of the step costs {summed:.6g} mm^2")
+        last = log.steps[-1].get("cumulative") if log.steps else 0.0
+        if _is_real(last) and not math.isclose(total, last, rel_tol=rtol, abs_tol=1e-9):
+            problems.append(f"total_cost {total:.6g} mm^2 is not the last step's cumulative {last:.6g} mm^2")
+    return [f"{where}: {p}" for p in problems]
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _name(source: Source) -> str:
