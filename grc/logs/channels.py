@@ -44,6 +44,8 @@ POSE_PLANNED = "/grc/pose/planned"
 POSE_COMMANDED = "/grc/pose/commanded"
 POSE_REACHED = "/grc/pose/reached"
 GRID = "/grc/grid"
+TRANSFORM = "/grc/tf"
+CAMERA_CALIBRATION = "/grc/camera/calibration"
 
 #: The contract's own channels (everything the report reads), in write order.
 GRC_TOPICS = (META, PLAN, STEP, TRUTH, REPLAN, SUMMARY)
@@ -186,6 +188,50 @@ POSE_IN_FRAME_SCHEMA: dict[str, Any] = {
             "description": "Frame of reference for pose position and orientation",
         },
         "pose": _pose("Pose in 3D space"),
+    },
+}
+
+FRAME_TRANSFORM_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.FrameTransform",
+    "description": "A transform between two reference frames in 3D space",
+    "type": "object",
+    "properties": {
+        "timestamp": _time("Timestamp of transform"),
+        "parent_frame_id": {"type": "string", "description": "Name of the parent frame"},
+        "child_frame_id": {"type": "string", "description": "Name of the child frame"},
+        "translation": _vector3("Translation component of the transform"),
+        "rotation": _quaternion(),
+    },
+}
+
+_MATRIX = {"type": "array", "items": {"type": "number"}}
+
+CAMERA_CALIBRATION_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.CameraCalibration",
+    "description": "Camera calibration parameters",
+    "type": "object",
+    "properties": {
+        "timestamp": _time("Timestamp of calibration data"),
+        "frame_id": {
+            "type": "string",
+            "description": "Frame of reference for the camera. The origin of the frame is the optical "
+            "center of the camera. +x points to the right in the image, +y points down, and +z points "
+            "into the plane of the image.",
+        },
+        "width": {"type": "integer", "minimum": 0, "description": "Image width"},
+        "height": {"type": "integer", "minimum": 0, "description": "Image height"},
+        "distortion_model": {
+            "type": "string",
+            "description": "Name of distortion model. Supported parameters: `plumb_bob` (k1, k2, p1, p2, k3) "
+            "and `rational_polynomial` (k1, k2, p1, p2, k3, k4, k5, k6).",
+        },
+        "D": {**_MATRIX, "description": "Distortion parameters"},
+        "K": {**_MATRIX, "minItems": 9, "maxItems": 9,
+              "description": "Intrinsic camera matrix (3x3 row-major matrix)"},
+        "R": {**_MATRIX, "minItems": 9, "maxItems": 9,
+              "description": "Rectification matrix (stereo cameras only, 3x3 row-major matrix)"},
+        "P": {**_MATRIX, "minItems": 12, "maxItems": 12,
+              "description": "Projection/camera matrix (3x4 row-major matrix)"},
     },
 }
 
@@ -508,6 +554,9 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec(GRID, "foxglove.Grid", GRID_SCHEMA, "the model grid", once=True),
     # New channels go last so the channel ids of older ones stay as they were.
     ChannelSpec(REPLAN, "grc.Replan", REPLAN_SCHEMA, "one per re-plan"),
+    ChannelSpec(TRANSFORM, "foxglove.FrameTransform", FRAME_TRANSFORM_SCHEMA, "camera frame in the world"),
+    ChannelSpec(CAMERA_CALIBRATION, "foxglove.CameraCalibration", CAMERA_CALIBRATION_SCHEMA,
+                "pinhole model of the camera"),
 )
 
 BY_TOPIC: dict[str, ChannelSpec] = {spec.topic: spec for spec in CHANNELS}

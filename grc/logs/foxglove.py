@@ -2,7 +2,11 @@
 
 Pure functions from numbers to the JSON the writer logs on the Foxglove channels of
 ``grc.logs.channels`` (schemas there). Times are unix nanoseconds; lengths metres;
-angles radians; the planar world lies in z = 0 of frame ``world``.
+angles radians; the planar world lies in z = 0 of frame ``world``; camera images are in
+frame ``camera``, tied to ``world`` by a ``foxglove.FrameTransform`` and described by a
+``foxglove.CameraCalibration`` (``camera_model``), so Foxglove draws the scene over the
+image. ``docs/foxglove/grc-layout.json`` is a Foxglove layout that opens a run: the 3D
+scene and poses, the camera image, cost and cumulative cost, the summary.
 """
 
 from __future__ import annotations
@@ -239,3 +243,103 @@ def scene_update(log_ns: int, *, foam: Mapping[str, Any] | None = None, robot: A
                                   fill=True, frame_id=frame_id))
     out.extend(entities)
     return {"deletions": list(deletions), "entities": out}
+
+
+def camera_model(homography: Any, image_size: Sequence[int], focal_px: float | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, float]:
+    """A pinhole camera that sees the plane z = 0 as the homography does, at the image centre.
+
+    The camera frame is Foxglove's: origin at the optical centre, +x right in the image,
+    +y down, +z into the image. Its x axis lies along the world direction of image +x;
+    if image +y is 90 degrees counter-clockwise of image +x on the plane (the sim's
+    ``u, v = px_per_m * (x, y)``), the camera looks along world +z from below the plane,
+    otherwise along -z from above. It sits at the depth ``focal_px * metres-per-pixel``
+    so one pixel at the plane is the homography's scale at the image centre (exact for
+    a scaled camera; the affine approximation at the centre for a tilted one).
+
+    Parameters
+    ----------
+    homography : array_like
+        ``(3, 3)`` plane (metres) -> pixels (u right, v down).
+    image_size : (int, int)
+        ``(width, height)`` in pixels.
+    focal_px : float, optional
+        Focal length in pixels (default: the larger image side).
+
+    Returns
+    -------
+    translation : ndarray
+        ``(3,)`` camera origin in the world, metres.
+    rotation : ndarray
+        ``(4,)`` quaternion ``(x, y, z, w)`` of the camera frame in the world.
+    focal : float
+        The focal length used, pixels.
+
+    >>> t, q, f = camera_model(np.diag([1000.0, 1000.0, 1.0]), (600, 400))
+    >>> t.round(6).tolist(), q.tolist(), f
+    ([0.3, 0.2, -0.6], [0.0, 0.0, 0.0, 1.0], 600.0)
+    """
+    inverse = np.linalg.inv(np.asarray(homography, dtype=float))
+    width, height = (float(v) for v in image_size)
+    pixels = np.array([[width / 2, height / 2, 1.0], [width / 2 + 1, height / 2, 1.0], [width / 2, height / 2 + 1, 1.0]])
+    plane = pixels @ inverse.T
+    plane = plane[:, :2] / plane[:, 2:3]
+    centre, ex, ey = plane[0], plane[1] - plane[0], plane[2] - plane[0]
+    metres_per_px = (np.linalg.norm(ex) + np.linalg.norm(ey)) / 2
+    focal = float(focal_px) if focal_px is not None else max(width, height)
+    depth = focal * metres_per_px
+    phi = math.atan2(ex[1], ex[0])
+    if ex[0] * ey[1] - ex[1] * ey[0] > 0:  # image y left of image x: looking up along +z
+        rotation = np.array([0.0, 0.0, math.sin(phi / 2), math.cos(phi / 2)])
+        z = -depth
+    else:  # Rz(phi) Rx(pi): looking down along -z
+        rotation = np.array([math.cos(phi / 2), math.sin(phi / 2), 0.0, 0.0])
+        z = depth
+    return np.array([centre[0], centre[1], z]), rotation, focal
+
+
+def frame_transform(translation: Any, rotation: Any, log_ns: int, parent: str = "world",
+                    child: str = "camera") -> dict[str, Any]:
+    """A ``foxglove.FrameTransform``: the pose of frame ``child`` in frame ``parent``.
+
+    Parameters
+    ----------
+    translation : array_like
+        ``(3,)`` child origin in the parent frame, metres.
+    rotation : array_like
+        ``(4,)`` quaternion ``(x, y, z, w)`` of the child frame in the parent frame.
+    log_ns : int
+        Timestamp, unix nanoseconds.
+    parent, child : str
+        Frame ids.
+    """
+    tx, ty, tz = (float(v) for v in translation)
+    qx, qy, qz, qw = (float(v) for v in rotation)
+    return {"timestamp": stamp(log_ns), "parent_frame_id": parent, "child_frame_id": child,
+            "translation": {"x": tx, "y": ty, "z": tz}, "rotation": {"x": qx, "y": qy, "z": qz, "w": qw}}
+
+
+def camera_calibration(image_size: Sequence[int], focal_px: float, log_ns: int,
+                       frame_id: str = "camera") -> dict[str, Any]:
+    """A ``foxglove.CameraCalibration`` of an ideal pinhole camera (no distortion).
+
+    Parameters
+    ----------
+    image_size : (int, int)
+        ``(width, height)`` in pixels.
+    focal_px : float
+        Focal length, pixels; the principal point is the image centre.
+    log_ns : int
+        Timestamp, unix nanoseconds.
+    frame_id : str
+        The camera frame (as the images' ``frame_id``).
+    """
+    width, height = (int(v) for v in image_size)
+    f, cx, cy = float(focal_px), width / 2, height / 2
+    return {
+        "timestamp": stamp(log_ns), "frame_id": frame_id, "width": width, "height": height,
+        "distortion_model": "plumb_bob", "D": [0.0] * 5,
+        "K": [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "P": [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    }

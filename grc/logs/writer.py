@@ -435,6 +435,32 @@ class RunWriter:
         self._write(ch.GRID, message, ns)
         self._flush()
 
+    def camera_frame(self, calibration: Any, t: float | None = None, *, frame_id: str = "camera",
+                     world_frame: str = "world", focal_px: float | None = None) -> None:
+        """Tie the camera images to the world: a ``foxglove.FrameTransform`` on ``/grc/tf``
+        and a ``foxglove.CameraCalibration`` on ``/grc/camera/calibration`` (see
+        ``foxglove.camera_model``), so Foxglove draws image and scene in one frame.
+
+        Parameters
+        ----------
+        calibration : Calibration
+            ``grc.core.frame.Calibration`` (``homography``, ``image_size``) of the camera.
+        t : float, optional
+            Backend seconds (default: the latest log time).
+        frame_id : str
+            The camera frame: the ``frame_id`` of the images.
+        world_frame : str
+            The frame of the scene and poses.
+        focal_px : float, optional
+            Focal length of the pinhole model, pixels (default: the larger image side).
+        """
+        ns = self._ns(t)
+        translation, rotation, focal = foxglove.camera_model(calibration.homography, calibration.image_size,
+                                                             focal_px)
+        self._write(ch.TRANSFORM, foxglove.frame_transform(translation, rotation, ns, world_frame, frame_id), ns)
+        self._write(ch.CAMERA_CALIBRATION,
+                    foxglove.camera_calibration(calibration.image_size, focal, ns, frame_id), ns)
+
     # -- ending
     def _finish(self) -> None:
         self._closed = True

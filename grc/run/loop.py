@@ -208,6 +208,7 @@ def _log_start(writer, scenario: Scenario, plan: Plan, frame: Frame, backend: Ba
 
     grids = rasterize(scenario.model)
     writer.grid({"foam": grids.foam, "sensitivity": grids.sensitivity}, scenario.model.cell, t=frame.t)
+    writer.camera_frame(backend.calibration, t=frame.t)
     writer.scene(frame.t, foam={b.name: b.polygon for b in scenario.real.blocks},
                  robot=transform_points(frame.pose, scenario.robot.footprint))
     writer.image(frame.image, "jpeg", frame.t)
