@@ -242,3 +242,18 @@ def test_verify_names_each_contradiction(run_file):
     assert logs.verify(_with(log, summary={**summary, "total_cost": summary["total_cost"] * (1 + 1e-9)})) == []
     aborted = {**summary, "status": "aborted", "steps": 4, "total_cost": None}
     assert logs.verify(_with(log, summary=aborted, steps=steps[:4])) == []
+
+
+def test_describe_lists_the_contradictions(small_run, tmp_path):
+    data, written = small_run
+    path = tmp_path / "run-000.mcap"
+    summary = {**written["summary"], "total_cost": 1e6}
+    with logs.RunWriter(path) as w:
+        w.meta(written["meta"])
+        w.plan(written["plan"])
+        for step in written["steps"]:
+            w.step(step)
+        w.summary(summary)
+    text = logs.describe(path)
+    assert "problem     total_cost 1e+06 mm^2 is not the sum of the step costs 15 mm^2" in text
+    assert "problem" not in logs.describe(io.BytesIO(data))

@@ -7,8 +7,8 @@ The package is the only place that writes or reads the files; one concept per mo
 - ``foxglove``: Foxglove's well-known messages (images, poses, scene, grid) as dicts.
 - ``layout``: where logs live (``run_path``, ``part_path``, ``is_complete``, ...).
 - ``writer``: ``RunWriter``, through ``run-NNN.mcap.part``, renamed when complete.
-- ``reader``: ``read_run`` and friends, ``RunLog``, DataFrames, ``describe``.
-- ``recover``: rebuild a truncated log as a valid indexed MCAP.
+- ``reader``: ``read_run`` and friends, ``RunLog``, DataFrames, ``describe``, ``verify``.
+- ``recover``: rebuild a truncated or damaged log as a new file; never touches its input.
 - ``mcapio``: low-level file access shared by reader and recover.
 
 Layout::

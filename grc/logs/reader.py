@@ -416,6 +416,9 @@ def describe(source: Source) -> str:
             f"status      {STATUS_INCOMPLETE} (no summary)  steps {len(log.steps)}/{max(planned, 0)}"
             f"  cumulative cost {_fmt(last.get('cumulative'))} mm^2"
         )
+    if log.summary is not None:  # an unfinished run is said above; list only contradictions
+        prefix = f"{log.file or '<stream>'}: "
+        lines.extend(f"problem     {p.removeprefix(prefix)}" for p in verify(log))
     lines.append("channels")
     width = max((len(t) for t in log.counts), default=0)
     for topic in sorted(log.counts, key=lambda t: (t not in ch.GRC_TOPICS, t)):
