@@ -257,3 +257,19 @@ def test_describe_lists_the_contradictions(small_run, tmp_path):
     text = logs.describe(path)
     assert "problem     total_cost 1e+06 mm^2 is not the sum of the step costs 15 mm^2" in text
     assert "problem" not in logs.describe(io.BytesIO(data))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data())
+def test_a_flipped_byte_is_never_read_as_different_data(long_run, data):
+    """Chunk CRCs are checked on reading: a damaged log raises LogError or reads as written."""
+    raw, written = long_run
+    pos = data.draw(st.integers(8, len(raw) - 1))
+    bad = bytearray(raw)
+    bad[pos] ^= 1 << data.draw(st.integers(0, 7))
+    try:
+        log = logs.read_run(io.BytesIO(bytes(bad)))
+    except LogError:
+        return
+    assert log.steps == written["steps"][: len(log.steps)]
+    assert log.summary in (None, written["summary"]) and log.meta in (None, {**written["meta"], "grc_version": logs.__version__})

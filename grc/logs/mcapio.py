@@ -182,7 +182,7 @@ def raw(stream: IO[bytes], name: str, topics: Iterable[str] | None) -> Raw:
     channels: dict[int, Channel] = {}
     counts: dict[str, int] = {}
     messages: list[tuple[str, Message]] = []
-    for record in stream_records(stream, name):
+    for record in stream_records(stream, name, validate_crcs=True):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
@@ -201,7 +201,7 @@ def raw(stream: IO[bytes], name: str, topics: Iterable[str] | None) -> Raw:
 
 def raw_indexed(stream: IO[bytes], wanted: set[str] | None) -> Raw | None:
     """The raw messages through the summary section's index; None if it has none."""
-    reader = make_reader(stream)
+    reader = make_reader(stream, validate_crcs=True)
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes or summary.statistics is None:
         return None
