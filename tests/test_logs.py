@@ -21,6 +21,8 @@ from mcap.reader import make_reader
 from grc.logs import channels as ch
 from grc import logs
 from grc.core.errors import LogError
+from grc.core.frame import Calibration
+from grc.core.geometry import triangulate
 
 START_NS = 1_700_000_000_000_000_000
 SCENARIO = {"name": "quick", "world": {"width": 0.6, "height": 0.4}}
@@ -70,6 +72,11 @@ def make_summary(n_steps=5, status="complete", scale=1.0):
     }
 
 
+def make_replan(n):
+    return {"n": n, "reason": "unexpected cost 12 mm^2 ahead", "predicted_cost": 12.0,
+            "planned_cost": [0.0, 1.0], "states": [[0.15, 0.1, 0.0], [0.2, 0.12, 0.0]], "planning_s": 0.01}
+
+
 def frame(n, shape=(12, 16)):
     img = np.zeros((*shape, 3), np.uint8)
     img[:, : n + 1] = (40, 120, 230)
@@ -85,6 +92,7 @@ def write_run(path, *, controller="grc1", run=0, n_steps=5, summary=True, scale=
         w.meta(written["meta"])
         w.plan(written["plan"])
         w.grid({"foam": np.eye(3, 4), "rigid": np.zeros((3, 4), bool)}, 0.01, origin=(0.1, 0.2))
+        w.camera_frame(Calibration.scaled(100.0, (0.16, 0.12)), t=0.0)
         for n in range(1, n_steps + 1):
             step = make_step(n, scale)
             if images:
@@ -99,6 +107,9 @@ def write_run(path, *, controller="grc1", run=0, n_steps=5, summary=True, scale=
             w.step(step)
             written["truth"].append(truth)
             written["steps"].append(step)
+            if n == 3:
+                written["replan"] = make_replan(n)
+                w.replan(written["replan"], t=step["t"])
         if summary:
             written["summary"] = make_summary(n_steps, scale=scale)
             w.summary(written["summary"])
@@ -122,6 +133,7 @@ def test_round_trip_values(run_file):
     assert log.plan == written["plan"]
     assert log.steps == written["steps"]
     assert log.truth == written["truth"]
+    assert log.replans == [written["replan"]]
     assert log.summary == written["summary"]
     assert logs.read_meta(path) == log.meta
     assert logs.read_plan(path) == written["plan"]
@@ -303,7 +315,7 @@ def test_truncated_file_streams_its_complete_prefix(small_run, tmp_path):
         src = tmp_path / f"run-{off:06d}.mcap"
         src.write_bytes(data[:off])
         out = logs.recover(src)
-        assert out == src
+        assert out == tmp_path / f"recovered-run-{off:06d}.mcap" and src.read_bytes() == data[:off]
         with open(out, "rb") as f:
             recovered = _messages(f)
             f.seek(0)
@@ -313,6 +325,7 @@ def test_truncated_file_streams_its_complete_prefix(small_run, tmp_path):
         assert sum(1 for t, _, _ in recovered if t == ch.STEP) == k
         assert logs.read_run(out).indexed or not recovered
         src.unlink()
+        out.unlink()
     assert previous == 5  # everything but the footer region is enough for every step
 
 
@@ -334,20 +347,22 @@ def test_truncation_property(small_run, data):
 
 def test_recover_names(tmp_path, small_run):
     data, written = small_run
-    # crashed after the summary, before the rename: recovery completes the rename
+    # crashed after the summary, before the rename: recovery writes the final name, keeps the .part
     part = tmp_path / "a" / "run-000.mcap.part"
     part.parent.mkdir()
     part.write_bytes(data[:-100])
     out = logs.recover(part)
-    assert out == tmp_path / "a" / "run-000.mcap" and not part.exists()
+    assert out == tmp_path / "a" / "run-000.mcap" and part.read_bytes() == data[:-100]
     assert logs.is_complete(out) and logs.read_run(out).steps == written["steps"]
-    # crashed mid-run: stays .part (a final name means complete), now indexed
+    # crashed mid-run: a name the experiment does not take for a complete run, indexed
     part = tmp_path / "b" / "run-000.mcap.part"
     part.parent.mkdir()
     cut = next(o for o in range(8, len(data), 97) if len(logs.read_run(io.BytesIO(data[:o])).steps) == 3)
     part.write_bytes(data[:cut])
     out = logs.recover(part)
-    assert out == part and logs.read_run(out).indexed and logs.read_summary(out) is None
+    assert out == tmp_path / "b" / "recovered-run-000.mcap" and part.read_bytes() == data[:cut]
+    assert logs.read_run(out).indexed and logs.read_summary(out) is None and not logs.is_complete(out)
+    assert logs.completed_runs(tmp_path / "b") == set()
     # explicit destination
     dst = tmp_path / "c" / "fixed.mcap"
     assert logs.recover(out, dst) == dst and _messages(open(dst, "rb")) == _messages(open(out, "rb"))
@@ -380,7 +395,10 @@ def test_killed_writer_leaves_streamable_part(tmp_path):
     assert not log.indexed and [s["n"] for s in log.steps] == [1, 2, 3] and log.summary is None
     assert logs.read(tmp_path).empty and len(logs.read(tmp_path, include_partial=True)) == 3
     assert "incomplete" in logs.describe(part)
-    assert logs.recover(part) == part and logs.read_run(part).indexed
+    before = part.read_bytes()
+    out = logs.recover(part)
+    assert out == part.with_name("recovered-run-000.mcap") and logs.read_run(out).indexed
+    assert part.read_bytes() == before and [s["n"] for s in logs.read_run(out).steps] == [1, 2, 3]
 
 
 # ---------------------------------------------------------------- writer rules
@@ -559,7 +577,7 @@ def test_triangulation_covers_star_polygons(radii):
     k = len(radii)
     angles = np.linspace(0, 2 * np.pi, k, endpoint=False)
     poly = np.c_[np.cos(angles), np.sin(angles)] * np.asarray(radii)[:, None]
-    tri = logs.triangulate(poly)
+    tri = triangulate(poly)
     x, y = poly[:, 0], poly[:, 1]
     area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
     a, b, c = poly[tri[:, 0]], poly[tri[:, 1]], poly[tri[:, 2]]
