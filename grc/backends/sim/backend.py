@@ -77,6 +77,7 @@ from grc.core.geometry import (
     sample_polygon,
     transform_points,
     triangle_areas,
+    triangulate,
     wrap_angle,
 )
 from grc.core.settings import FieldError, with_overrides
@@ -88,44 +89,6 @@ RIGID_SAMPLE_MM = 2.0  # the path is checked at least every 2 mm of any footprin
 # The robot body's convex pieces
 
 
-def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-    return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
-
-
-def _side(a: np.ndarray, b: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Cross product of ``b - a`` with ``pts - a``: > 0 where points lie left of a->b."""
-    return (b[0] - a[0]) * (pts[:, 1] - a[1]) - (b[1] - a[1]) * (pts[:, 0] - a[0])
-
-
-# TODO(lead): replace with grc.core.geometry.triangulate after merge
-def _triangulate(polygon: np.ndarray) -> list[tuple[int, int, int]]:
-    """Ear-clipping triangulation of a simple counter-clockwise polygon (vertex indices)."""
-    idx = list(range(len(polygon)))
-    tris: list[tuple[int, int, int]] = []
-    guard = 0
-    while len(idx) > 3 and guard < 10 * len(polygon) ** 2:
-        guard += 1
-        for k in range(len(idx)):
-            i, j, m = idx[k - 1], idx[k], idx[(k + 1) % len(idx)]
-            a, b, c = polygon[i], polygon[j], polygon[m]
-            if _cross(a, b, c) <= 1e-12:
-                continue  # reflex or degenerate: not an ear
-            others = [q for q in idx if q not in (i, j, m)]
-            if others:
-                pts = polygon[others]
-                inside = (_side(a, b, pts) >= -1e-12) & (_side(b, c, pts) >= -1e-12) & (_side(c, a, pts) >= -1e-12)
-                if inside.any():
-                    continue
-            tris.append((i, j, m))
-            del idx[k]
-            break
-        else:
-            break
-    if len(idx) == 3:
-        tris.append((idx[0], idx[1], idx[2]))
-    return tris
-
-
 def convex_pieces(polygon) -> list[np.ndarray]:
     """Split a simple polygon into few convex counter-clockwise pieces that tile it.
 
@@ -135,7 +98,7 @@ def convex_pieces(polygon) -> list[np.ndarray]:
     (2, 3.0)
     """
     poly = counter_clockwise(np.asarray(polygon, dtype=float))
-    return merge_convex(poly, _triangulate(poly))
+    return merge_convex(poly, [tuple(t) for t in triangulate(poly)])
 
 
 # --------------------------------------------------------------------------------------
