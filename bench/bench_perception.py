@@ -1,7 +1,8 @@
 """Benchmark of one perception cycle: segmentation, area cost, SDF and gradient at one pose.
 
-Run as a script: ``python bench/bench_perception.py`` (``--reps N``). Not part of the
-test run. Prints the median (and 90th percentile) time of each stage and of the whole
+Run as a script: ``python bench/bench_perception.py`` (``--reps N``); with
+``--execution scenarios/paper.yaml`` it times whole sim executions instead, split by the
+loop's timers. Not part of the test run. Prints the median (and 90th percentile) time of each stage and of the whole
 cycle at 1 and 2 px/mm, then the accuracy and speed of the three distance-transform
 masks on an analytic disk.
 
@@ -135,11 +136,42 @@ def mask_bench(reps: int) -> None:
         )
 
 
+def execution_bench(scenario_path: str, controller: str, executions: int) -> None:
+    """Wall time of whole sim executions of a scenario, split by the loop's timers
+    (the loop's own ``timing``), without logging. Imports the sim backend."""
+    from grc.backends import load_scenario, make_backend
+    from grc.plan import plan_scenario
+    from grc.run.loop import execute
+
+    scenario = load_scenario(scenario_path)
+    plan = plan_scenario(scenario)
+    spec = next(c for c in scenario.controllers if c.name == controller)
+    rows = []
+    for i in range(executions):
+        backend = make_backend("sim", scenario)
+        try:
+            rows.append(execute(scenario, plan, spec, backend, scenario.seed + i))
+        finally:
+            backend.close()
+    parts = rows[0]["timing"].keys()
+    print(f"\n{scenario.name} / {controller}, {executions} executions of {len(plan.states) - 1} states (median s)")
+    for part in parts:
+        print(f"  {part:12s} {np.median([r['timing'][part] for r in rows]):6.3f}")
+    print(f"  {'wall':12s} {np.median([r['wall_s'] for r in rows]):6.3f}")
+    print(f"  costs {[round(r['total_cost']) for r in rows]}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=200)
+    parser.add_argument("--execution", metavar="SCENARIO", help="also time whole sim executions of SCENARIO")
+    parser.add_argument("--controller", default="grc-one-step")
+    parser.add_argument("--executions", type=int, default=3)
     args = parser.parse_args()
     print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads")
+    if args.execution:
+        execution_bench(args.execution, args.controller, args.executions)
+        return
     for px_per_mm in (1.0, 2.0):
         cycle_bench(px_per_mm, args.reps)
     mask_bench(max(10, args.reps // 10))

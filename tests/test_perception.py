@@ -23,6 +23,7 @@ from grc.core.perception import (
     gradient_from_mask,
     homography_from_points,
     observe,
+    observe_window,
     polygon_mask,
     segment,
     signed_distance,
@@ -120,6 +121,7 @@ def test_settings_defaults_and_mapping():
         ("blur", 4),
         ("colour_modes", 5),
         ("sdf_mask", 7),
+        ("observe_margin", 0.02),
     ],
 )
 def test_settings_refuse_bad_values(key, value):
@@ -244,6 +246,52 @@ def test_noise_floor_keeps_unchanged_frames_at_zero():
     assert any(v.raw_cost_mm2 != 0 for v in views)  # the noise is there...
     assert all(v.cost_mm2 == 0 for v in views)  # ...and the dead band removes it
     assert all(abs(v.raw_cost_mm2) <= model.reference.dead_band_mm2 for v in views)
+
+
+def test_windowed_observe_of_a_noise_free_change_is_exact():
+    """Noise-free reference and frame: a notch inside the window costs what the whole frame says."""
+    c = cal()
+    model = calibrate([draw(c, [BLOCK], START)] * 3, c, SETTINGS, foam_bgr=SIM["foam"])
+    pose = np.array([0.1165, 0.1005, np.pi / 2])
+    img = draw(c, [BLOCK], pose, notches=[(0.100, 0.080, 0.125, 0.120)])
+    full = observe(img, model)
+    box = observe_window(c, ROBOT, [pose], SETTINGS.influence + SETTINGS.sdf_margin)
+    part = observe(img, model, box)
+    assert full.cost_mm2 > 900
+    assert part.cost_mm2 == pytest.approx(full.cost_mm2, abs=1e-9)
+    assert part.lost_mm2 == pytest.approx(full.lost_mm2) and part.gained_mm2 == pytest.approx(full.gained_mm2)
+    assert np.array_equal(part.mask, full.mask)
+    # The window holds the footprint plus the margin, clipped to the image.
+    u0, v0, u1, v1 = box
+    assert 0 <= u0 < u1 <= c.image_size[0] and 0 <= v0 < v1 <= c.image_size[1]
+
+
+def test_windowed_observe_ignores_changes_outside_the_window(block_model):
+    """What lies outside the window is the mean reference, whatever the frame shows there."""
+    c = cal()
+    rng = np.random.default_rng(9)
+    img = noisy(draw(c, [BLOCK], START, notches=[(0.170, 0.060, 0.200, 0.140)]), rng)  # far from START
+    box = observe_window(c, ROBOT, [START], 0.04)
+    assert box[2] < 170  # the notch (x >= 170 mm) is outside
+    full, part = observe(img, block_model), observe(img, block_model, box)
+    assert full.cost_mm2 > 2000
+    assert abs(part.raw_cost_mm2) < 50  # only the noise in the window
+    assert np.array_equal(part.mask[:, 170:], block_model.reference.mask[:, 170:])  # the reference stands in
+
+
+@given(u0=st.integers(-20, 320), v0=st.integers(-20, 220), du=st.integers(-5, 340), dv=st.integers(-5, 240))
+@hsettings(max_examples=40, deadline=None)
+def test_windowed_observe_of_the_reference_scene_is_its_mean(block_model, u0, v0, du, dv):
+    """Any window, even empty or off the image: segmenting the reference mask's own pixels
+    back gives a cost of at most the window's flicker, and the whole-image window is the
+    whole-frame observe."""
+    c = cal()
+    img = draw(c, [BLOCK], START)
+    part = observe(img, block_model, (u0, v0, u0 + du, v0 + dv))
+    assert np.isfinite(part.cost_mm2) and part.mask.shape == block_model.reference.mask.shape
+    whole = observe(img, block_model, (0, 0, 300, 200))
+    assert whole.raw_cost_mm2 == pytest.approx(observe(img, block_model).raw_cost_mm2, abs=1e-6)
+    assert abs(part.raw_cost_mm2) <= abs(whole.raw_cost_mm2) + block_model.reference.flicker_std_mm2 * 5 + 1e-6
 
 
 def test_observe_refuses_mismatched_frame(block_model):

@@ -95,6 +95,7 @@ __all__ = [
     "View",
     "calibrate",
     "observe",
+    "observe_window",
     "config_gradient",
 ]
 
@@ -154,6 +155,13 @@ class PerceptionSettings:
         Lower bound of the dead band, mm^2 (>= 0).
     blur : int
         Gaussian blur kernel (odd, >= 3) applied before segmentation; 0 for none.
+    observe_margin : float or None
+        Metres. When set, each frame is segmented only in a window reaching this far
+        (at least ``influence + sdf_margin``) beyond the footprint at the robot's pose
+        and the next gradient's query poses; outside it the reference stands in
+        (``observe``). Exact in the sim, where foam away from the robot does not move;
+        None (the default) segments the whole frame, as a real camera's drift or a
+        foam block moving as a whole needs.
     """
 
     influence: float = 0.01
@@ -169,6 +177,7 @@ class PerceptionSettings:
     noise_floor_factor: float = 4.0
     min_dead_band_mm2: float = 0.0
     blur: int = 0
+    observe_margin: float | None = None
 
     def __post_init__(self) -> None:
         require(self.influence > 0, "influence", f"must be > 0 metres, got {self.influence}")
@@ -187,6 +196,12 @@ class PerceptionSettings:
         require(self.min_separation > 0, "min_separation", f"must be > 0, got {self.min_separation}")
         require(self.noise_floor_factor >= 0, "noise_floor_factor", f"must be >= 0, got {self.noise_floor_factor}")
         require(self.min_dead_band_mm2 >= 0, "min_dead_band_mm2", f"must be >= 0 mm^2, got {self.min_dead_band_mm2}")
+        require(
+            self.observe_margin is None or self.observe_margin >= self.influence + self.sdf_margin,
+            "observe_margin",
+            f"must be null or >= influence + sdf_margin ({self.influence + self.sdf_margin:g} m), "
+            f"got {self.observe_margin}",
+        )
         require(
             self.blur == 0 or (self.blur >= 3 and self.blur % 2 == 1),
             "blur",
@@ -412,9 +427,10 @@ def _kmeans(x: np.ndarray, seed: np.ndarray, k: int, iterations: int = 30) -> tu
         centres.append(x[int(np.argmax(nearest))])
         nearest = np.minimum(nearest, ((x - centres[-1]) ** 2).sum(axis=1))
     c = np.array(centres)
+    xt = np.ascontiguousarray(x.T)
     labels = np.zeros(len(x), dtype=np.intp)
     for _ in range(iterations):
-        labels = ((x[:, None, :] - c[None]) ** 2).sum(axis=2).argmin(axis=1)
+        labels = _sq_dist(xt, c).argmin(axis=0)
         counts = np.bincount(labels, minlength=k)
         sums = np.stack([np.bincount(labels, weights=x[:, j], minlength=k) for j in range(3)], axis=1)
         new = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], c)
@@ -422,6 +438,22 @@ def _kmeans(x: np.ndarray, seed: np.ndarray, k: int, iterations: int = 30) -> tu
             break
         c = new
     return c, labels
+
+
+def _sq_dist(xt: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Squared distances ``(k, n)`` from points ``xt`` (3, n) to centres ``c`` (k, 3).
+
+    Channel by channel on contiguous rows: the same sums in the same order as
+    ``((x[:, None] - c[None]) ** 2).sum(axis=2)`` (bit-identical labels), ~10x faster.
+    """
+    out = np.empty((len(c), xt.shape[1]))
+    for i, ci in enumerate(c):
+        d = xt[0] - ci[0]
+        np.multiply(d, d, out=out[i])
+        for ch in (1, 2):
+            d = xt[ch] - ci[ch]
+            out[i] += d * d
+    return out
 
 
 def _robust_stats(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -559,6 +591,9 @@ class AreaReference:
         Plane area of one pixel (at the image centre), mm^2.
     frames : int
         Number of reference frames.
+    frequency : ndarray, shape (h, w), float32, optional
+        Fraction of the reference frames in which each pixel was foam (its sum is the
+        mean foam pixel count): the reference outside a window (``observe``).
     """
 
     mask: np.ndarray
@@ -568,6 +603,7 @@ class AreaReference:
     dead_band_mm2: float
     pixel_mm2: float
     frames: int
+    frequency: np.ndarray | None = None
 
     @property
     def noise_floor_mm2(self) -> float:
@@ -610,6 +646,7 @@ def measure_reference(masks: Sequence[np.ndarray], calibration: Calibration, set
         dead_band_mm2=band,
         pixel_mm2=pixel_mm2,
         frames=n,
+        frequency=(votes / np.float32(n)).astype(np.float32),
     )
 
 
@@ -660,11 +697,35 @@ class Field:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         return self._sample(pts, _project(self.calibration.homography, pts))
 
-    def _sample(self, pts: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def values_at(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear signed distance only (no gradient) at plane points: ``sample``'s
+        ``s`` and ``valid``, bit for bit, at a fifth of its work.
+
+        Parameters
+        ----------
+        points : array_like, shape (n, 2)
+            Plane points, metres.
+
+        Returns
+        -------
+        s : ndarray, shape (n,)
+            Signed distance, metres (``limit`` outside the window).
+        valid : ndarray, shape (n,), bool
+        """
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        local, valid = self._local(_project(self.calibration.homography, pts))
+        s1 = self._bilinear(local[:, None, :])
+        return np.where(valid, s1[:, 0], self.limit), valid
+
+    def _local(self, px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         h, w = self.values.shape
         local = px - np.asarray(self.origin, dtype=float)
         valid = (local[:, 0] >= -0.5) & (local[:, 0] <= w - 0.5) & (local[:, 1] >= -0.5) & (local[:, 1] <= h - 0.5)
-        at = local[:, None, :] + _STENCIL  # (n, 5, 2): centre, +u, -u, +v, -v
+        return local, valid
+
+    def _bilinear(self, at: np.ndarray) -> np.ndarray:
+        """Bilinear values at window pixel positions ``at`` (..., 2), clamped to the window."""
+        h, w = self.values.shape
         c = np.clip(at[..., 0], 0, w - 1)
         r = np.clip(at[..., 1], 0, h - 1)
         c0 = np.minimum(c.astype(np.intp), max(w - 2, 0))  # c >= 0: truncation is floor
@@ -674,7 +735,11 @@ class Field:
         v = self.values
         top = v[r0, c0] * (1 - fc) + v[r0, c1] * fc
         bottom = v[r1, c0] * (1 - fc) + v[r1, c1] * fc
-        s5 = top * (1 - fr) + bottom * fr
+        return top * (1 - fr) + bottom * fr
+
+    def _sample(self, pts: np.ndarray, px: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        local, valid = self._local(px)
+        s5 = self._bilinear(local[:, None, :] + _STENCIL)  # (n, 5): centre, +u, -u, +v, -v
         s = np.where(valid, s5[:, 0], self.limit)
         d_uv = np.stack([(s5[:, 1] - s5[:, 2]) / 2, (s5[:, 3] - s5[:, 4]) / 2], axis=1)  # per pixel
         grad = np.einsum("nij,ni->nj", _pixel_jacobian(self.calibration.homography, pts), d_uv)
@@ -991,14 +1056,23 @@ def _check_size(image: np.ndarray, calibration: Calibration) -> None:
         raise PerceptionError(f"frame is {image.shape[1]}x{image.shape[0]} px, calibration is for {w}x{h} px")
 
 
-def observe(frame: Frame | np.ndarray, model: PerceptionModel) -> View:
+def observe(frame: Frame | np.ndarray, model: PerceptionModel, window: tuple[int, int, int, int] | None = None) -> View:
     """Segment one frame and measure its visible-area cost against the reference.
+
+    With ``window``, only that pixel box is segmented; outside it the scene is taken to
+    be the reference (the mask is the reference mask there, and the area counts the
+    reference frames' *mean* foam there, so the cost is the window's change against
+    the mean reference: no bias from the majority-vote mask). Exact when nothing
+    outside the window changes, as in the sim away from the robot; on a real camera
+    it also drops the noise outside the window (``PerceptionSettings.observe_margin``).
 
     Parameters
     ----------
     frame : Frame or ndarray
         The frame, or its BGR uint8 image.
     model : PerceptionModel
+    window : tuple of int, optional
+        ``(u0, v0, u1, v1)``: pixel columns ``u0:u1``, rows ``v0:v1`` (``observe_window``).
 
     Returns
     -------
@@ -1007,6 +1081,8 @@ def observe(frame: Frame | np.ndarray, model: PerceptionModel) -> View:
     image = frame.image if isinstance(frame, Frame) else frame
     _check_size(image, model.calibration)
     ref = model.reference
+    if window is not None and ref.frequency is not None:
+        return _observe_window(image, model, window)
     mask = segment(image, model.segmentation)
     m8 = mask.view(np.uint8)
     count = cv2.countNonZero(m8)
@@ -1024,6 +1100,71 @@ def observe(frame: Frame | np.ndarray, model: PerceptionModel) -> View:
         gained_mm2=(count - both) * ref.pixel_mm2,
         calibration=model.calibration,
     )
+
+
+def _observe_window(image: np.ndarray, model: PerceptionModel, window: tuple[int, int, int, int]) -> View:
+    ref = model.reference
+    h, w = ref.mask.shape
+    u0, v0 = max(int(window[0]), 0), max(int(window[1]), 0)
+    u1, v1 = min(int(window[2]), w), min(int(window[3]), h)
+    mask = ref.mask.copy()
+    if u1 <= u0 or v1 <= v0:
+        inside = np.zeros((0, 0), dtype=np.uint8)
+        ref_in = inside
+        expected = 0.0
+    else:
+        inside = segment(np.ascontiguousarray(image[v0:v1, u0:u1]), model.segmentation)
+        mask[v0:v1, u0:u1] = inside
+        inside = inside.view(np.uint8)
+        ref_in = ref.mask[v0:v1, u0:u1].view(np.uint8)
+        expected = float(ref.frequency[v0:v1, u0:u1].sum(dtype=np.float64))
+    count_in = cv2.countNonZero(inside) if inside.size else 0
+    both_in = cv2.countNonZero(cv2.bitwise_and(inside, ref_in)) if inside.size else 0
+    ref_count_in = cv2.countNonZero(ref_in) if inside.size else 0
+    raw = (expected - count_in) * ref.pixel_mm2
+    cost = raw if abs(raw) > ref.dead_band_mm2 else 0.0
+    return View(
+        mask=mask,
+        area_mm2=ref.area_mm2 - raw,
+        raw_cost_mm2=raw,
+        cost_mm2=cost,
+        lost_mm2=(ref_count_in - both_in) * ref.pixel_mm2,
+        gained_mm2=(count_in - both_in) * ref.pixel_mm2,
+        calibration=model.calibration,
+    )
+
+
+def observe_window(calibration: Calibration, footprint, poses, margin: float) -> tuple[int, int, int, int]:
+    """Pixel box ``(u0, v0, u1, v1)`` holding the footprint at every pose plus ``margin``.
+
+    Parameters
+    ----------
+    calibration : Calibration
+    footprint : array_like, shape (m, 2)
+        Robot-frame polygon, metres.
+    poses : array_like, shape (k, 3)
+        Poses ``[x, y, theta]`` (metres, radians): where the robot is and where the
+        gradient will be taken.
+    margin : float
+        Metres beyond the footprint's extent (at least the gradient's reach,
+        ``influence + sdf_margin``, so the gradient sees only segmented pixels).
+
+    Returns
+    -------
+    tuple of int
+        Clipped to the image.
+    """
+    poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+    fp = np.asarray(footprint, dtype=float)
+    pts = np.concatenate([transform_points(p, fp) for p in poses])
+    px = _project(calibration.homography, pts)
+    pad = int(np.ceil(margin * calibration.px_per_m)) + 2
+    w, h = calibration.image_size
+    u0 = max(int(np.floor(px[:, 0].min())) - pad, 0)
+    v0 = max(int(np.floor(px[:, 1].min())) - pad, 0)
+    u1 = min(int(np.ceil(px[:, 0].max())) + pad + 1, w)
+    v1 = min(int(np.ceil(px[:, 1].max())) + pad + 1, h)
+    return (u0, v0, u1, v1)
 
 
 def config_gradient(view: View, footprint_points, pose, settings: PerceptionSettings, metric=(1.0, 1.0, 1.0)) -> Gradient:

@@ -133,7 +133,7 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
             t = timings.add("physics", t)
             frame = backend.capture()
             t = timings.add("camera", t)
-            view = perception.observe(frame, model)
+            view = perception.observe(frame, model, _observe_box(spec, path, n, reached, footprint, backend, settings))
             cost = float(view.cost_mm2)
             if not np.isfinite(cost) or not np.all(np.isfinite(reached)):
                 raise BackendError(f"non-finite measurement at state {n}: cost {cost}, pose {reached.tolist()}")
@@ -182,12 +182,23 @@ def _gradients(view, samples, query, settings, metric) -> np.ndarray:
     return np.array([perception.config_gradient(view, samples, p, settings, metric).vector for p in q])
 
 
+def _observe_box(spec: control.ControllerSpec, path: np.ndarray, n: int, reached: np.ndarray, footprint,
+                 backend: Backend, settings: perception.PerceptionSettings) -> tuple[int, int, int, int] | None:
+    """The pixel box to segment after step ``n`` (``PerceptionSettings.observe_margin``):
+    the footprint at the reached pose and at the next step's gradient query poses."""
+    if settings.observe_margin is None:
+        return None
+    ahead = max(spec.window if spec.kind == "grc_window" else 1, 1)
+    poses = np.vstack([reached[None, :], path[n + 1 : n + 1 + ahead]])
+    return perception.observe_window(backend.calibration, footprint, poses, settings.observe_margin)
+
+
 def _penetration(undeformed, footprint: np.ndarray, pose: np.ndarray) -> float:
     """Deepest footprint vertex or edge sample inside the undeformed foam, metres."""
     edge = np.linspace(0.0, 1.0, 9)[:-1, None]
     corners = transform_points(pose, footprint)
     outline = (corners[:, None, :] + edge[None] * (np.roll(corners, -1, axis=0) - corners)[:, None, :]).reshape(-1, 2)
-    s, _, valid = undeformed.sample(outline)
+    s, valid = undeformed.values_at(outline)
     return float(max(0.0, -s[valid].min())) if valid.any() else 0.0
 
 
