@@ -41,7 +41,7 @@ DIMS = (2, 3, 6)
 def make_spec(kind: str = "grc", **kw) -> ControllerSpec:
     """A valid spec of ``kind``; lookahead defaults to what the kind needs."""
     if "lookahead" not in kw:
-        kw["lookahead"] = 1 if kind in ("grc", "grc_damped") else None
+        kw["lookahead"] = 1 if kind in ("grc", "grc_damped", "grc_replan") else None
     return ControllerSpec(name=kind, kind=kind, **kw)
 
 
@@ -130,6 +130,23 @@ def sharp_turn(rng, dim, alpha=None):
 # ----------------------------------------------------------------- settings
 
 
+def test_meta_lookahead_is_truthful_for_the_window():
+    assert make_spec("grc_window", window=4).to_meta(3)["lookahead"] == 4
+    assert make_spec("grc_window", window=4).to_meta(3)["window"] == 4
+    assert make_spec("grc", lookahead=0).to_meta(3)["lookahead"] == 0
+    assert make_spec("grc_replan", lookahead=1).to_meta(3)["lookahead"] == 1
+    assert make_spec("open_loop").to_meta(3)["lookahead"] is None
+
+
+def test_replan_kind_steps_like_plain_grc():
+    rng = np.random.default_rng(3)
+    path = np.cumsum(rng.normal(size=(6, 3)), axis=0)
+    g = rng.normal(size=3)
+    plain, _ = step(make_spec("grc", lookahead=1), path, 2, g, path[2], initial_state(make_spec("grc"), 3))
+    replan, _ = step(make_spec("grc_replan", lookahead=1), path, 2, g, path[2], initial_state(make_spec("grc"), 3))
+    assert np.array_equal(plain.target, replan.target)
+
+
 def test_spec_defaults_and_kinds():
     assert make_spec("grc").lookahead == 1
     for kind in KINDS:
@@ -145,6 +162,12 @@ def test_spec_defaults_and_kinds():
         ({"kind": "grc_damped", "lookahead": -1}, "lookahead"),
         ({"kind": "open_loop", "lookahead": 0}, "lookahead"),
         ({"kind": "grc_window", "lookahead": 1}, "lookahead"),
+        ({"kind": "grc_replan", "lookahead": None}, "lookahead"),
+        ({"lookahead": 0, "horizon": 0}, "horizon"),
+        ({"lookahead": 0, "detect_persist": 1.5}, "detect_persist"),
+        ({"lookahead": 0, "detect_factor": 0.0}, "detect_factor"),
+        ({"lookahead": 0, "detect_margin_mm2": -1.0}, "detect_margin_mm2"),
+        ({"lookahead": 0, "max_replans": -1}, "max_replans"),
         ({"kind": "pid", "lookahead": 0}, "kind"),
         ({"lookahead": 0, "alpha": 0.0}, "alpha"),
         ({"lookahead": 0, "alpha": float("nan")}, "alpha"),

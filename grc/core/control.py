@@ -35,7 +35,7 @@ import numpy as np
 
 from grc.core.settings import FieldError, require, to_mapping
 
-KINDS = ("open_loop", "grc", "grc_damped", "grc_window")
+KINDS = ("open_loop", "grc", "grc_damped", "grc_window", "grc_replan")
 """Controller kinds, as a scenario's ``controllers[*].kind`` names them."""
 
 _FLOAT_MAX = float(np.finfo(float).max)
@@ -60,8 +60,10 @@ class ControllerSpec:
     lookahead : int or None
         Where the gradient is taken (paper, section III): ``0`` at the current
         (measured) pose, ``1`` at the uncorrected planned next state ``Q_n``. Required
-        (0 or 1) for ``grc`` and ``grc_damped``; must be ``None`` for ``open_loop``
-        (no gradient is used) and for ``grc_window`` (``window`` says how far it looks).
+        (0 or 1) for ``grc``, ``grc_damped`` and ``grc_replan`` (the GRC it runs);
+        must be ``None`` for ``open_loop`` (no gradient is used) and for ``grc_window``
+        (``window`` says how far it looks; its logged ``lookahead`` is ``window``, the
+        farthest state it takes a gradient at, ``Q_{n+k-1}``, k states ahead).
     alpha : float
         Bound 1, dimensionless: ``|Q*_n - Q_n| <= alpha |Q_n - Q_{n-1}|`` in the metric.
         Corrections do not accumulate (each corrects the planned ``Q_n``), so alpha
@@ -87,6 +89,20 @@ class ControllerSpec:
     metric_weights : tuple of float or None
         Explicit metric weights, one per coordinate, all > 0 (units: metres per unit of
         the coordinate). ``None`` uses the default of :meth:`metric`.
+    horizon : int
+        ``grc_replan`` only, ``>= 1``: planned states ``Q_n..Q_{n+h-1}`` whose cost is
+        predicted from the camera frame and compared with the plan's (early detection).
+    detect_factor : float
+        ``grc_replan`` only, > 0, dimensionless: a state *exceeds* when its predicted (or
+        measured) cost is above ``detect_factor * planned + detect_margin_mm2``.
+    detect_margin_mm2 : float
+        ``grc_replan`` only, mm^2 >= 0: the absolute part of that threshold (absorbs the
+        camera's noise floor and the grazing contact the plan did not count).
+    detect_persist : int
+        ``grc_replan`` only, ``>= 1``: consecutive exceeding states (ahead, or measured
+        at the last states) that fire a detection.
+    max_replans : int
+        ``grc_replan`` only, ``>= 0``: most re-plans in one execution.
     """
 
     name: str
@@ -99,6 +115,11 @@ class ControllerSpec:
     window: int = 3
     smoothness: float = 1.0
     metric_weights: tuple[float, ...] | None = None
+    horizon: int = 5
+    detect_factor: float = 2.0
+    detect_margin_mm2: float = 300.0
+    detect_persist: int = 3
+    max_replans: int = 3
 
     def __post_init__(self) -> None:
         require(isinstance(self.name, str) and self.name.strip() != "", "name", "must be a non-empty string")
@@ -129,6 +150,15 @@ class ControllerSpec:
             f"must be an integer >= 1, got {self.window!r}",
         )
         _require_number(self.smoothness, "smoothness", lower=0.0)
+        for name, lowest in (("horizon", 1), ("detect_persist", 1), ("max_replans", 0)):
+            value = getattr(self, name)
+            require(
+                isinstance(value, int) and not isinstance(value, bool) and value >= lowest,
+                name,
+                f"must be an integer >= {lowest}, got {value!r}",
+            )
+        _require_number(self.detect_factor, "detect_factor", lower=0.0, lower_open=True)
+        _require_number(self.detect_margin_mm2, "detect_margin_mm2", lower=0.0)
         if self.metric_weights is not None:
             weights = tuple(self.metric_weights)
             require(len(weights) >= 2, "metric_weights", f"needs at least 2 weights, got {len(weights)}")
@@ -189,10 +219,13 @@ class ControllerSpec:
         Returns
         -------
         dict
-            ``name``, ``kind``, ``lookahead``, ``alpha``, ..., and ``metric`` (a list).
+            ``name``, ``kind``, ``lookahead`` (``window`` for ``grc_window``), ``alpha``,
+            ..., and ``metric`` (a list).
         """
         meta = to_mapping(self)
         meta["metric"] = self.metric(dim).tolist()
+        if self.kind == "grc_window":
+            meta["lookahead"] = self.window  # truthful: its farthest gradient is k states ahead
         return meta
 
 
@@ -617,7 +650,8 @@ def step(
     rejection (:func:`reject`), the requested correction is, by kind:
 
     - ``open_loop``: ``0`` (target ``Q_n``).
-    - ``grc``: ``c = gain * rej(g, d)``.
+    - ``grc`` and ``grc_replan``: ``c = gain * rej(g, d)`` (``grc_replan`` changes the
+      path it is given, see :func:`splice_plan`; its step is plain GRC's).
     - ``grc_damped``: an exponential moving average of the corrections,
       ``c = (1 - beta) * gain * rej(g, d) + beta * rej(c_prev, d)``, ``beta = damping``,
       ``c_prev`` the correction applied at the previous step (``state``). Rejecting
@@ -726,7 +760,7 @@ def _requested(spec: ControllerSpec, path, n, g, previous, metric) -> tuple[np.n
     peak = float(np.max(np.abs(g)))
     unit_g = g / peak if peak > 0.0 else g
     segment = path[n] - path[n - 1]
-    if spec.kind == "grc":
+    if spec.kind in ("grc", "grc_replan"):  # re-planning changes the path, not the step
         a, b = reject(unit_g, segment, metric), np.zeros_like(segment)
     elif spec.kind == "grc_damped":
         beta = spec.damping
