@@ -13,6 +13,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from grc.core.cost import CostVolume, cost_volume
+from grc.core.world import MaterialGrids
 from grc.core.errors import PlanningError
 from grc.core.geometry import wrap_angle
 from grc.core.planner import LatticePath, pareto_sweep, plan_lattice
@@ -127,3 +128,37 @@ def parse_sweep(text: str) -> list[float]:
     if not (0 <= lo <= 1 and 0 <= hi <= 1) or n < 1:
         raise ValueError("weights must lie in [0, 1] and COUNT must be >= 1")
     return [float(v) for v in np.linspace(lo, hi, n)]
+
+
+def replan(scenario: Scenario, grids: MaterialGrids, pose, w: float | None = None) -> Plan:
+    """Plan from ``pose`` to the scenario's goal on an updated model world.
+
+    ``grids`` is the model world as the robot now believes it (e.g.
+    ``grc.core.cost.observed_grids`` of a camera frame); the start is the lattice state
+    nearest ``pose`` (the robot is rarely on the lattice mid-execution). Same planner,
+    weights and lattice as :func:`plan_scenario`; ``stats`` has ``cost_volume_s`` and
+    ``search_s``.
+
+    Raises
+    ------
+    PlanningError
+        The start (the robot's own footprint touching a rigid cell or leaving the map) or
+        the goal is invalid, or the goal is unreachable.
+    """
+    w = scenario.planner.w if w is None else w
+    t0 = time.perf_counter()
+    volume = cost_volume(scenario.model, scenario.robot.footprint, scenario.planner.headings, grids=grids)
+    t1 = time.perf_counter()
+    start = volume.nearest(pose)
+    ny, nx = volume.shape[1:]
+    start = (min(max(start[0], 0), nx - 1), min(max(start[1], 0), ny - 1), start[2])
+    goal = volume.nearest(scenario.goal)
+    path = plan_lattice(volume.cost, start, goal, w, scenario.planner.heading_weight)
+    t2 = time.perf_counter()
+    return to_plan(path, volume, scenario, {"cost_volume_s": t1 - t0, "search_s": t2 - t1})
+
+
+def warm_planner(scenario: Scenario) -> None:
+    """Load the compiled search kernel now (a tiny search), so that the first re-plan of
+    an execution is not charged the seconds it takes."""
+    plan_lattice(np.zeros((scenario.planner.headings, 2, 2)), (0, 0, 0), (1, 1, 0), 0.5, 1.0)

@@ -135,3 +135,56 @@ def state_cost(world: World, footprint: np.ndarray, pose, samples: int = 16) -> 
     """Overlap cost of one pose (any pose, not only lattice states), mm^2. For checks."""
     cov = coverage(transform_points(pose, footprint), world.shape, world.cell, samples=samples)
     return float((cov * rasterize(world, samples=samples).sensitivity).sum() * (world.cell * 1e3) ** 2)
+
+
+def observed_grids(mask: np.ndarray, homography: np.ndarray, model: MaterialGrids, cell: float,
+                   hidden: np.ndarray | None = None, sub: int = 5) -> MaterialGrids:
+    """The model's material grids with the foam the camera sees: an updated model world.
+
+    Each cell's foam fraction is the fraction of the camera's foam mask over it (the
+    mask resampled onto ``sub x sub`` points per cell through the homography, bilinear,
+    then averaged); its sensitivity is that fraction times the model's sensitivity per
+    unit of foam there (where the model has no foam, the model's mean over its foam, 1
+    if it has none). Rigid cells are the model's (a camera cannot tell rigid from
+    foam), and so are the ``hidden`` cells (under the robot, where the camera sees no
+    foam whatever is there).
+
+    Parameters
+    ----------
+    mask : ndarray, shape (h, w), bool
+        The current frame's foam mask.
+    homography : ndarray, shape (3, 3)
+        Plane (metres) -> image pixels (``Calibration.homography``).
+    model : MaterialGrids
+        The model world rasterized (``rasterize(scenario.model)``), ``(ny, nx)``.
+    cell : float
+        Metres per grid cell.
+    hidden : ndarray, shape (ny, nx), bool, optional
+        Cells whose model values are kept.
+    sub : int
+        Samples per cell and axis, >= 1.
+
+    Returns
+    -------
+    MaterialGrids
+        Same shape as ``model``; cost volumes built on it cost the camera's foam.
+    """
+    ny, nx = model.foam.shape
+    step = cell / sub
+    # Grid sample (i, j) sits at the plane point ((i + 0.5) step, (j + 0.5) step).
+    to_plane = np.array([[step, 0.0, 0.5 * step], [0.0, step, 0.5 * step], [0.0, 0.0, 1.0]])
+    warp = np.asarray(homography, dtype=float) @ to_plane
+    image = mask.view(np.uint8) * np.float32(1.0)
+    fine = cv2.warpPerspective(image, warp, (nx * sub, ny * sub), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+    foam = fine.reshape(ny, sub, nx, sub).mean(axis=(1, 3), dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(model.foam > 0, model.sensitivity / np.where(model.foam > 0, model.foam, 1.0), np.nan)
+    mean = float(model.sensitivity.sum() / model.foam.sum()) if model.foam.sum() > 0 else 1.0
+    unit = np.where(np.isfinite(unit), unit, mean)
+    foam = np.where(model.rigid, 0.0, np.clip(foam, 0.0, 1.0))
+    sensitivity = foam * unit
+    if hidden is not None:
+        foam = np.where(hidden, model.foam, foam)
+        sensitivity = np.where(hidden, model.sensitivity, sensitivity)
+    return MaterialGrids(sensitivity, foam, model.rigid.copy())

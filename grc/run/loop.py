@@ -8,6 +8,14 @@ correct ``Q_n`` into ``Q*_n``, moves, and measures the incremental cost on the f
 taken after the move (reference visible foam area minus visible area, mm^2). That frame
 is the next state's sensing frame.
 
+``grc_replan`` (``_Replanning``) adds, after each measured state, early detection on
+that frame (``grc.core.replan.detect``: the camera's predicted cost of the next
+``horizon`` planned states against the plan's, or the measured costs against it); on a
+detection it builds the camera's world (``grc.core.cost.observed_grids``), re-plans
+from the reached pose to the goal (``grc.plan.replan``), splices the new plan into the
+path (``grc.core.replan.splice``) and logs a ``/grc/replan`` message; GRC then follows
+the spliced path. Its time counts as ``control``.
+
 Derived measures, all from the camera and the measured pose:
 
 - ``lateral`` (m): signed offset of the reached position from the planned one,
@@ -21,6 +29,7 @@ Derived measures, all from the camera and the measured pose:
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -30,6 +39,7 @@ import numpy as np
 from grc import __version__
 from grc.core import control
 from grc.core import perception
+from grc.core import replan as replan_core
 from grc.run import stop
 from grc.backends import Backend
 from grc.core.frame import Frame
@@ -120,7 +130,10 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
         laterals.append(float((current[:2] - path[0, :2]) @ normals[0]))
         view = perception.observe(frame, model)
         t = timings.add("perception", t)
-        for n in range(1, n_states + 1):
+        replanning = _Replanning.start(scenario, spec, plan) if spec.kind == "grc_replan" else None
+        n = 0
+        while n < n_states:
+            n += 1
             stop.check()  # Ctrl-C stops here, between states, never inside the physics
             if timeout is not None and time.perf_counter() - wall0 > timeout:
                 raise BackendError(f"timeout: {timeout:g} s passed before state {n} of {n_states}")
@@ -152,6 +165,12 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
                 t = timings.add("logging", t)
             if check_cost is not None:
                 check_cost(cost)  # after logging: the state that spiked is in the log
+            if replanning is not None and n < n_states:
+                replanned = replanning.after_step(n, cost, view, reached, path, plan, backend.calibration, writer)
+                t = timings.add("control", t)
+                if replanned is not None:
+                    path, plan = replanned
+                    n_states, normals = len(path) - 1, path_normals(path)
     except GrcError as e:
         status, reason = "aborted", str(e)
     except (ValueError, FloatingPointError, ArithmeticError) as e:
@@ -180,6 +199,87 @@ def _gradients(view, samples, query, settings, metric) -> np.ndarray:
     if q.ndim == 1:
         return perception.config_gradient(view, samples, q, settings, metric).vector
     return np.array([perception.config_gradient(view, samples, p, settings, metric).vector for p in q])
+
+
+@dataclass
+class _Replanning:
+    """``grc_replan``'s loop state: detection from each new frame, re-plan on a detection
+    (grc.core.replan for the pure parts, grc.plan.replan for the planner)."""
+
+    scenario: Scenario
+    spec: control.ControllerSpec
+    grid: np.ndarray
+    spacing: float
+    model_grids: Any
+    measured: list[float]
+    detector: replan_core.DetectorState = field(default_factory=replan_core.DetectorState)
+    count: int = 0
+
+    @classmethod
+    def start(cls, scenario: Scenario, spec: control.ControllerSpec, plan: Plan) -> "_Replanning":
+        from grc.core.world import rasterize
+        from grc.plan import warm_planner
+
+        warm_planner(scenario)  # the compiled search loads now, not inside the first re-plan
+        spacing = min(scenario.perception.sample_spacing, scenario.model.cell) / 2
+        return cls(scenario, spec, replan_core.footprint_grid(scenario.robot.footprint, spacing), spacing,
+                   rasterize(scenario.model), [0.0] * 1)
+
+    def after_step(self, n: int, cost: float, view, reached: np.ndarray, path: np.ndarray, plan: Plan,
+                   calibration, writer) -> tuple[np.ndarray, Plan] | None:
+        """Detect on the frame after step ``n``; on a detection re-plan from ``reached``,
+        log it and return the spliced ``(path, plan)``."""
+        from grc.core.cost import observed_grids
+        from grc.core.geometry import coverage
+        from grc.plan import replan
+
+        self.measured.append(cost)
+        spec = self.spec
+        ahead = slice(n + 1, n + 1 + spec.horizon)
+        predicted = replan_core.predicted_costs(view.mask, calibration, self.grid, path[ahead], self.spacing)
+        detection, self.detector = replan_core.detect(
+            predicted, plan.planned_cost[ahead], self.measured[: n + 1], plan.planned_cost[: n + 1], self.detector,
+            factor=spec.detect_factor, margin=spec.detect_margin_mm2, persist=spec.detect_persist)
+        if not detection.fired or self.count >= spec.max_replans:
+            return None
+        t0 = time.perf_counter()
+        world = self.scenario.model
+        hidden = coverage(transform_points(reached, self.scenario.robot.footprint), world.shape, world.cell) > 0
+        grids = observed_grids(view.mask, calibration.homography, self.model_grids, world.cell, hidden)
+        try:
+            new = replan(self.scenario, grids, reached)
+        except GrcError:
+            return None  # no way to the goal on the camera's world: go on with the plan
+        planning_s = time.perf_counter() - t0
+        states, costs = replan_core.splice(path, plan.planned_cost, n, control.unwrap_path(new.states),
+                                           new.planned_cost)
+        self.count += 1
+        self.detector = replan_core.DetectorState(0, n + 1)
+        self.measured = self.measured[: n + 1]
+        if writer is not None:
+            _log_replan(writer, {"n": n, "reason": detection.reason, "predicted_cost": detection.predicted_cost,
+                                 "planned_cost": detection.planned_cost, "states": new.states.tolist(),
+                                 "planning_s": planning_s})
+        return states, dataclasses.replace(plan, states=states, planned_cost=costs)
+
+
+def _log_replan(writer, record: dict[str, Any]) -> None:
+    """One ``/grc/replan`` message: through ``writer.replan`` (the logs' ``Replan`` record)
+    where the writer has it, else the plain dict on the writer's generic path (skipped
+    by a writer that does not know the channel yet)."""
+    method = getattr(writer, "replan", None)
+    if method is not None:
+        try:
+            from grc.logs.records import Replan  # type: ignore[import-not-found]
+        except ImportError:
+            method(record)
+        else:
+            method(Replan(**record))
+        return
+    from grc.logs import channels
+
+    if "/grc/replan" in channels.BY_TOPIC and hasattr(writer, "_write"):
+        writer._write("/grc/replan", record, writer._ns(None))
 
 
 def _observe_box(spec: control.ControllerSpec, path: np.ndarray, n: int, reached: np.ndarray, footprint,
