@@ -1,7 +1,8 @@
 """Benchmark of the lattice planner on the paper's lattice, against a plain heapq A*.
 
 Run as a script for a table (``python bench/bench_planner.py``; ``--quick`` skips the
-cold-compile measurement), or with pytest-benchmark
+cold-compile measurement; ``--replan scenarios/paper.yaml`` times in-loop re-plans
+instead), or with pytest-benchmark
 (``python -m pytest bench/bench_planner.py --benchmark-only``). Not part of the test run.
 
 The environment is paper-like: a 0.42 x 0.58 m map at 5 mm, three rows of foam blocks
@@ -176,10 +177,54 @@ def cold_compile_seconds() -> tuple[float, float]:
     return float(a), float(b)
 
 
+def replan_bench(scenario_path: str, reps: int = 5) -> None:
+    """Latency of one in-loop re-plan (``grc.plan.replan``): the camera's world from a sim
+    frame of the real world, then cost volume and search from states along the plan to
+    the goal. Wall and CPU (process) time, best of ``reps``: CPU time is what a busy
+    machine does not inflate."""
+    from grc.backends import load_scenario, make_backend
+    from grc.core.cost import observed_grids
+    from grc.core.world import rasterize
+    from grc.plan import plan_scenario, replan, warm_planner
+
+    scenario = load_scenario(scenario_path)
+    plan = plan_scenario(scenario)
+    warm_planner(scenario)
+    backend = make_backend("sim", scenario)
+    try:
+        frame = backend.reset(0)
+        from grc.core import perception
+
+        cal = backend.calibration
+        expected = perception.polygon_mask([b.polygon for b in scenario.model.deformable_blocks()], cal)
+        model = perception.calibrate([frame], cal, scenario.perception, foam_region=expected)
+        mask = perception.observe(frame, model).mask
+    finally:
+        backend.close()
+    model_grids = rasterize(scenario.model)
+    print(f"\nre-plan on {scenario.name}'s lattice, the camera's world (best of {reps}; ms)")
+    print(f"{'from state':>10} {'grids':>7} {'volume':>7} {'search':>7} {'wall':>7} {'cpu':>7} {'states':>7}")
+    for n in np.linspace(0, len(plan.states) - 2, 6).astype(int):
+        best = None
+        for _ in range(reps):
+            w0, c0 = time.perf_counter(), time.process_time()
+            grids = observed_grids(mask, cal.homography, model_grids, scenario.model.cell)
+            g1 = time.perf_counter()
+            new = replan(scenario, grids, plan.states[n])
+            row = (g1 - w0, new.stats["cost_volume_s"], new.stats["search_s"], time.perf_counter() - w0,
+                   time.process_time() - c0, len(new.states))
+            best = row if best is None or row[3] < best[3] else best
+        print(f"{n:10d} " + " ".join(f"{v * 1e3:7.1f}" for v in best[:5]) + f" {best[5]:7d}")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip the cold-compile and heapq-on-fine measurements")
+    ap.add_argument("--replan", metavar="SCENARIO", help="only time in-loop re-plans on SCENARIO's lattice")
     args = ap.parse_args(argv)
+    if args.replan:
+        replan_bench(args.replan)
+        return
 
     t = time.perf_counter()
     cost, source = paper_volume()

@@ -23,7 +23,7 @@ import numpy as np
 
 from grc.core.control import flag_unexpected_cost
 from grc.core.frame import Calibration
-from grc.core.geometry import points_in_polygon, transform_points
+from grc.core.geometry import points_in_polygon
 
 __all__ = ["footprint_grid", "predicted_costs", "DetectorState", "Detection", "detect", "splice"]
 

@@ -1,0 +1,147 @@
+"""The configuration-space gradient: footprint sample points pushed out of the foam's
+influence band, mapped through the footprint Jacobian."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grc.core.frame import Calibration
+from grc.core.geometry import footprint_jacobian, sample_polygon, transform_points
+from grc.core.perception.sdf import _project, _signed_distance
+from grc.core.perception.settings import PerceptionSettings
+
+_MIN_GRADIENT = 0.1  # |grad s| below this (per metre / per metre) has no usable direction
+
+
+@dataclass(frozen=True, eq=False)
+class Gradient:
+    """The configuration-space gradient at one pose, with diagnostics.
+
+    Attributes
+    ----------
+    vector : ndarray, shape (3,)
+        ``[dx, dy, dtheta]`` in metres, metres, radians, world frame: the displacement
+        along which cost decreases (moves the footprint out of the foam's influence
+        band). Zero when no sample point is within ``influence`` of foam.
+    pose : ndarray, shape (3,)
+        The query pose ``[x, y, theta]`` it was taken at.
+    active : int
+        Sample points with signed distance below ``influence`` that pushed.
+    points : int
+        Sample points inside the image.
+    max_depth : float
+        Metres, >= 0: peak penetration, the largest ``-s`` over the sample points (0
+        when none is inside foam; saturates at ``influence + sdf_margin``).
+    residual : float
+        Metres: RMS of the pushes the displacement leaves unresolved (0 if none).
+    """
+
+    vector: np.ndarray
+    pose: np.ndarray
+    active: int
+    points: int
+    max_depth: float
+    residual: float
+
+
+def footprint_samples(footprint, settings: PerceptionSettings) -> np.ndarray:
+    """Robot-frame sample points ``(n, 2)`` of a footprint polygon, every ``sample_spacing``."""
+    return sample_polygon(footprint, settings.sample_spacing)
+
+
+def _touches_foam(mask: np.ndarray, px: np.ndarray) -> bool:
+    """Whether sampling at pixel positions ``px`` (bilinear, one pixel either side)
+    reads any foam pixel: if not, the foam's depths need not be computed."""
+    h, w = mask.shape
+    base = np.floor(px).astype(np.intp)
+    steps = np.arange(-1, 3)
+    cols = np.clip(base[:, 0, None] + steps, 0, w - 1)  # (n, 4)
+    rows = np.clip(base[:, 1, None] + steps, 0, h - 1)
+    return bool(mask[rows[:, :, None], cols[:, None, :]].any())
+
+
+def _solve(a: np.ndarray, b: np.ndarray, settings: PerceptionSettings, n_active: int) -> np.ndarray:
+    """Metric-space displacement ``z`` from stacked point Jacobians ``a`` (2m, 3) and pushes ``b`` (2m,)."""
+    if settings.jacobian == "transpose":
+        t = a.T @ b
+        at = a @ t
+        denom = float(at @ at)
+        return t * (float(b @ at) / denom) if denom > 0 else np.zeros(3)
+    u, sv, vt = np.linalg.svd(a, full_matrices=False)
+    keep = sv > settings.rcond * sv[0]
+    gain = np.where(keep, sv / (sv**2 + settings.damping**2 * n_active), 0.0)
+    return vt.T @ (gain * (u.T @ b))
+
+
+def gradient_from_mask(
+    mask: np.ndarray,
+    calibration: Calibration,
+    footprint_points,
+    pose,
+    settings: PerceptionSettings,
+    metric=(1.0, 1.0, 1.0),
+) -> Gradient:
+    """Configuration-space gradient of the foam cost at ``pose``, from a foam mask.
+
+    At each footprint sample point ``p_i`` (world position at ``pose``) with signed
+    distance ``s_i < influence``, the plane push ``(influence - s_i) grad s_i / |grad s_i|``
+    points out of the foam. The pushes are mapped into configuration space through the
+    footprint Jacobian ``J_i = dp_i/d(x, y, theta)``, in the metric space
+    ``z = (x, y, L theta)``: pseudo-inverse (least-squares displacement resolving the
+    pushes, minimum metric norm) or transpose (generalized force, scaled by its best
+    step). The SDF is computed on a window around the footprint only.
+
+    Parameters
+    ----------
+    mask : ndarray, shape (h, w), bool
+        Foam mask.
+    calibration : Calibration
+    footprint_points : array_like, shape (n, 2)
+        Robot-frame sample points, metres (``footprint_samples``).
+    pose : array_like, shape (3,)
+        Query pose ``[x, y, theta]``.
+    settings : PerceptionSettings
+    metric : array_like, shape (3,)
+        Positive weights ``[1, 1, L]``, L in metres per radian, as the controller's.
+
+    Returns
+    -------
+    Gradient
+    """
+    pose = np.asarray(pose, dtype=float)
+    local = np.asarray(footprint_points, dtype=float).reshape(-1, 2)
+    weights = np.asarray(metric, dtype=float)
+    if weights.shape != (3,) or np.any(weights <= 0):
+        raise ValueError(f"metric must be three positive weights [1, 1, L], got {metric!r}")
+    world = transform_points(pose, local)
+    hgt, wid = mask.shape
+    reach = settings.influence + settings.sdf_margin
+    px_per_m = calibration.px_per_m
+    px = _project(calibration.homography, world)
+    pad = int(np.ceil(reach * px_per_m)) + 2
+    u0 = max(int(np.floor(px[:, 0].min())) - pad, 0)
+    v0 = max(int(np.floor(px[:, 1].min())) - pad, 0)
+    u1 = min(int(np.ceil(px[:, 0].max())) + pad + 1, wid)
+    v1 = min(int(np.ceil(px[:, 1].max())) + pad + 1, hgt)
+    if u1 - u0 < 2 or v1 - v0 < 2:
+        return Gradient(np.zeros(3), pose, 0, 0, 0.0, 0.0)
+    sdf = _signed_distance(
+        mask, calibration, (u0, v0, u1, v1), reach, settings.sdf_mask, px_per_m, _touches_foam(mask, px)
+    )
+    s, grad, valid = sdf._sample(world, px)
+    n_valid = int(np.count_nonzero(valid))
+    depth = float(max(0.0, -s[valid].min())) if n_valid else 0.0
+    norm = np.hypot(grad[:, 0], grad[:, 1])
+    active = valid & (s < settings.influence) & (norm > _MIN_GRADIENT)
+    m = int(np.count_nonzero(active))
+    if m == 0:
+        return Gradient(np.zeros(3), pose, 0, n_valid, depth, 0.0)
+    push = (settings.influence - s[active])[:, None] * grad[active] / norm[active, None]
+    jac = footprint_jacobian(pose, local[active]) / weights  # d p_i / d z, (m, 2, 3)
+    a = jac.reshape(-1, 3)
+    b = push.reshape(-1)
+    z = _solve(a, b, settings, m)
+    residual = float(np.sqrt(np.sum((a @ z - b) ** 2) / m))
+    return Gradient(z / weights, pose, m, n_valid, depth, residual)
