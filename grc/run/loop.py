@@ -130,7 +130,7 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
         laterals.append(float((current[:2] - path[0, :2]) @ normals[0]))
         view = perception.observe(frame, model)
         t = timings.add("perception", t)
-        replanning = _Replanning.start(scenario, spec, plan) if spec.kind == "grc_replan" else None
+        replanning = _Replanning.start(scenario, spec) if spec.kind == "grc_replan" else None
         n = 0
         while n < n_states:
             n += 1
@@ -216,14 +216,14 @@ class _Replanning:
     count: int = 0
 
     @classmethod
-    def start(cls, scenario: Scenario, spec: control.ControllerSpec, plan: Plan) -> "_Replanning":
+    def start(cls, scenario: Scenario, spec: control.ControllerSpec) -> "_Replanning":
         from grc.core.world import rasterize
         from grc.plan import warm_planner
 
         warm_planner(scenario)  # the compiled search loads now, not inside the first re-plan
         spacing = min(scenario.perception.sample_spacing, scenario.model.cell) / 2
         return cls(scenario, spec, replan_core.footprint_grid(scenario.robot.footprint, spacing), spacing,
-                   rasterize(scenario.model), [0.0] * 1)
+                   rasterize(scenario.model), [0.0])  # state 0 costs nothing: the reference
 
     def after_step(self, n: int, cost: float, view, reached: np.ndarray, path: np.ndarray, plan: Plan,
                    calibration, writer) -> tuple[np.ndarray, Plan] | None:
