@@ -15,6 +15,8 @@ cleared round it), and the gradient is taken one step ahead (one-step lookahead)
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import time
 
 import cv2
@@ -147,18 +149,36 @@ def execution_bench(scenario_path: str, controller: str, executions: int) -> Non
     plan = plan_scenario(scenario)
     spec = next(c for c in scenario.controllers if c.name == controller)
     rows = []
+    profile = cProfile.Profile(timer=time.process_time)
     for i in range(executions):
         backend = make_backend("sim", scenario)
         try:
+            profile.enable()
             rows.append(execute(scenario, plan, spec, backend, scenario.seed + i))
         finally:
+            profile.disable()
             backend.close()
+    print_cpu(pstats.Stats(profile), executions)
     parts = rows[0]["timing"].keys()
     print(f"\n{scenario.name} / {controller}, {executions} executions of {len(plan.states) - 1} states (median s)")
     for part in parts:
         print(f"  {part:12s} {np.median([r['timing'][part] for r in rows]):6.3f}")
     print(f"  {'wall':12s} {np.median([r['wall_s'] for r in rows]):6.3f}")
     print(f"  costs {[round(r['total_cost']) for r in rows]}")
+
+
+def print_cpu(stats: pstats.Stats, executions: int) -> None:
+    """CPU seconds (process time: what a loaded machine does not inflate, profiler overhead
+    included) per execution in each perception call of the loop."""
+
+    def cum(name: str, where: str) -> float:
+        return sum(v[3] for k, v in stats.stats.items() if k[2] == name and where in k[0]) / executions
+
+    parts = {"calibrate": cum("calibrate", "perception"), "observe": cum("observe", "perception"),
+             "gradient": cum("_gradients", "loop.py"), "penetration": cum("_penetration", "loop.py"),
+             "undeformed sdf": cum("signed_distance", "perception")}
+    print("\nCPU s per execution (profiled): " + ", ".join(f"{k} {v:.3f}" for k, v in parts.items())
+          + f"; perception {sum(parts.values()):.3f}; execute {cum('execute', 'loop.py'):.3f}")
 
 
 def main() -> None:
