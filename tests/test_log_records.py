@@ -38,7 +38,7 @@ def _sample(cls):
                            raw_cost=2.6, gradient_valid=True, degenerate=False),
         records.Summary: dict(status="complete", reason="", total_cost=2.5, steps=1, planned_states=1, wall_s=0.1,
                               peak_penetration=0.002, oscillation=0.001, timing={"physics": 0.1}, seed=3, run=0),
-        records.Replan: dict(n=1, reason="cost ahead", predicted_cost=9.0, planned_cost=[1.0, 0.0],
+        records.Replan: dict(n=1, reason="cost ahead", predicted_cost=9.0, planned_cost=1.0,
                              states=[[0.05, 0.1, 0.01], [0.1, 0.1, 0.0]], planning_s=0.2),
     }[cls]
     return cls(**values)

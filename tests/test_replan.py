@@ -214,10 +214,10 @@ class Recorder:
         self.steps, self.replans = [], []
 
     def step(self, message):
-        self.steps.append(message)
+        self.steps.append(message.message() if hasattr(message, "message") else message)
 
     def replan(self, record):
-        self.replans.append(record)
+        self.replans.append(record.message())
 
     def __getattr__(self, name):
         return lambda *a, **k: None

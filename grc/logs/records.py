@@ -162,8 +162,9 @@ class Replan(_Record):
 
     n: int = _f("State index at which the new plan takes over", minimum=0)
     reason: str = _f("Why the controller re-planned (e.g. the unexpected cost it detected)")
-    predicted_cost: float | None = _f("Cost the detector predicted for the rest of the old plan, mm^2")
-    planned_cost: tuple[float, ...] = _f("Model cost (mm^2) at each state of the new plan")
+    predicted_cost: float | None = _f("Cost the detector predicted from the camera for the next horizon states "
+                                      "of the old plan, mm^2 (summed)")
+    planned_cost: float | None = _f("The old plan's model cost of the same states, mm^2 (summed)")
     states: tuple[Pose, ...] = _f("The new plan's states [x, y, theta] (m, m, rad), world frame")
     planning_s: float = _f("Wall seconds spent planning")
 

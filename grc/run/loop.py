@@ -259,29 +259,16 @@ class _Replanning:
         self.detector = replan_core.DetectorState(0, n + 1)
         self.measured = self.measured[: n + 1]
         if writer is not None:
-            _log_replan(writer, {"n": n, "reason": detection.reason, "predicted_cost": detection.predicted_cost,
-                                 "planned_cost": detection.planned_cost, "states": new.states.tolist(),
-                                 "planning_s": planning_s})
+            _log_replan(writer, records.Replan(n=n, reason=detection.reason, predicted_cost=detection.predicted_cost,
+                                       planned_cost=detection.planned_cost,
+                                       states=tuple(map(tuple, new.states.tolist())), planning_s=planning_s))
         return states, dataclasses.replace(plan, states=states, planned_cost=costs)
 
 
-def _log_replan(writer, record: dict[str, Any]) -> None:
-    """One ``/grc/replan`` message: through ``writer.replan`` (the logs' ``Replan`` record)
-    where the writer has it, else the plain dict on the writer's generic path (skipped
-    by a writer that does not know the channel yet)."""
-    method = getattr(writer, "replan", None)
-    if method is not None:
-        try:
-            from grc.logs.records import Replan  # type: ignore[import-not-found]
-        except ImportError:
-            method(record)
-        else:
-            method(Replan(**record))
-        return
-    from grc.logs import channels
-
-    if "/grc/replan" in channels.BY_TOPIC and hasattr(writer, "_write"):
-        writer._write("/grc/replan", record, writer._ns(None))
+def _log_replan(writer, record: records.Replan) -> None:
+    """One ``/grc/replan`` message, where there is a writer."""
+    if writer is not None:
+        writer.replan(record)
 
 
 def _observe_box(spec: control.ControllerSpec, path: np.ndarray, n: int, reached: np.ndarray, footprint,
