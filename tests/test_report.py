@@ -106,6 +106,7 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
                     if frames and r == 0 and n % 10 == 5:
                         w.image(logs.encode_image(_frame_image(s, n), "png"), "png", t=t)
                     w.truth({"n": n, "penetration_mm2": cost / 2, "t": t})
+                    w.poses(q, [q[0] - 1.5 * lat, q[1], 0.0], reached, t)  # as the executor does
                     step = {"n": n, "planned": q, "target": [q[0] - 1.5 * lat, q[1], 0.0], "reached": reached,
                             "gradient": None, "gradient_at": None, "correction": abs(lat), "bounded": False,
                             "back_projected": False, "cost": cost, "cumulative": total,
@@ -400,3 +401,18 @@ def test_report_with_runs_that_logged_no_steps(tmp_path):
     assert result.exit_code == 0, result.output
     row = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller").loc["grc-zero-step"]
     assert (row["runs"], row["complete"], row["aborted"]) == (2, 1, 1)
+
+
+def test_run_table_from_summaries_only(experiment):
+    """What ``grc run`` prints: summary_table without steps, through terminal_table."""
+    runs = logs.summaries(experiment)
+    table = report.summary_table(None, runs, order=["open-loop", "grc-zero-step", "grc-one-step"])
+    assert set(report.RUN_COLUMNS) <= set(table.columns)
+    assert not any(c.startswith(("cost_mm2[", "oscillation_mm")) for c in table.columns)
+    one = table.set_index("controller").loc["grc-one-step"]
+    assert (one["runs"], one["aborted"]) == (3, 1)
+    full = report.summary_table(*(lambda e: (e.steps, e.runs, e.plans, e.order))(report.load(experiment)))
+    pd.testing.assert_series_equal(table["ratio_open_loop"], full["ratio_open_loop"])
+    text = report.terminal_table(table, report.RUN_COLUMNS).splitlines()
+    assert text[0].split()[:3] == ["controller", "runs", "aborted"] and len(text) == 4
+    assert text[3].startswith("grc-one-step") and text[3].split()[1:3] == ["3", "1"]

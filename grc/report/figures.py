@@ -1,15 +1,27 @@
-"""Pictures of scenarios and plans (matplotlib; only reporting modules import it)."""
+"""The report's figures (matplotlib, Agg; imported inside the functions).
+
+Fig. 3a/3b (incremental and cumulative cost per state), fig. 2 (executed footprints
+per passage over the camera frame) and the corrections figure; ``save_figure`` writes
+them without creation dates so reports of the same logs are byte-identical.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Sequence
+from typing import Any
 
 import numpy as np
 
-from grc.core.geometry import transform_points
+from grc.logs import channels as ch
+from grc.report.colors import OKABE_ITO
+from grc.report.metrics import MM_PER_M, all_passages, lateral_offset, state_stats
+from grc.report.scene import pareto_figure, plan_figure  # noqa: F401  (grc plan --png calls them here)
+
+DPI = 130
 
 
+# ---------------------------------------------------------------- figures (matplotlib inside)
 def _pyplot():
     import matplotlib
 
@@ -19,62 +31,246 @@ def _pyplot():
     return plt
 
 
-def draw_world(ax, world, *, face="#f4a261", edge="#b5651d", alpha=0.8, label=None) -> None:
-    """Blocks of ``world`` as filled polygons; rigid ones in grey."""
-    from matplotlib.patches import Polygon
+def _shade_passages(ax, passages: Sequence[tuple[str, int, int]], label: bool = True) -> None:
+    import matplotlib.transforms as mtransforms
 
-    for i, b in enumerate(world.blocks):
-        rigid = world.material_of(b).rigid
-        ax.add_patch(Polygon(b.polygon * 1e3, closed=True, facecolor="#888888" if rigid else face,
-                             edgecolor=edge, alpha=alpha, lw=0.8, label=label if i == 0 else None))
-    ax.set_xlim(0, world.width * 1e3)
-    ax.set_ylim(0, world.height * 1e3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
+    trans = mtransforms.blended_transform_factory(ax.transData, ax.transAxes)
+    for i, (name, first, last) in enumerate(passages):
+        ax.axvspan(first - 0.5, last + 0.5, color="#BBBBBB", alpha=0.3, lw=0, zorder=0,
+                   label="high-cost passage" if i == 0 and label else None)
+        if label:
+            ax.text((first + last) / 2, 0.98, name, transform=trans, ha="center", va="top", fontsize=7,
+                    color="#444444")
 
 
-def draw_robot(ax, footprint, pose, **kw) -> None:
-    from matplotlib.patches import Polygon
+def _planned_cost(exp: Any) -> np.ndarray | None:
+    plan = exp.plan
+    if plan is not None and plan.get("planned_cost"):
+        return np.asarray([np.nan if v is None else v for v in plan["planned_cost"]], dtype=float)
+    if "planned_cost" in exp.steps and len(exp.steps):
+        s = exp.steps.groupby("n")["planned_cost"].mean()
+        out = np.full(int(s.index.max()) + 1, np.nan)
+        out[s.index.to_numpy(int)] = s.to_numpy(float)
+        return out
+    return None
 
-    ax.add_patch(Polygon(transform_points(pose, footprint) * 1e3, closed=True, fill=False, **kw))
 
-
-def plan_figure(scenario, plan, path: Path) -> Path:
-    """The planned path over the model (filled) and the real world (outlined)."""
+def _band_figure(exp: Any, colors: Mapping[str, str], column: str, ylabel: str, title: str,
+                 planned: np.ndarray | None, mark_aborted: bool):
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 6.5))
-    draw_world(ax, scenario.model, label="model foam")
-    for i, b in enumerate(scenario.real.blocks):
-        ax.plot(*np.vstack([b.polygon, b.polygon[:1]]).T * 1e3, color="#264653", lw=0.8,
-                label="real foam" if i == 0 else None)
-    for p in scenario.passages:
-        x0, y0, x1, y1 = np.asarray(p.region) * 1e3
-        ax.axhspan(y0, y1, color="#e9c46a", alpha=0.15, lw=0)
-        ax.text(x1 - 3, y1 - 3, p.name, ha="right", va="top", fontsize=7, color="#6c584c")
-    xy = plan.states[:, :2] * 1e3
-    ax.plot(xy[:, 0], xy[:, 1], color="#0072B2", lw=1.2, label="planned path")
-    for pose in plan.states[:: max(1, len(plan.states) // 12)]:
-        draw_robot(ax, scenario.robot.footprint, pose, edgecolor="#0072B2", lw=0.6, alpha=0.6)
-    ax.set_title(f"{scenario.name}: {len(plan.states)} states, planned cost {plan.cost:.0f} mm²", fontsize=9)
-    ax.legend(loc="lower left", fontsize=7)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    fig, ax = plt.subplots(figsize=(7.5, 4.2), layout="constrained")
+    _shade_passages(ax, all_passages(exp))
+    stats = state_stats(exp.steps, column)
+    for name in exp.order:
+        if name not in stats.index.get_level_values(0):
+            continue
+        s = stats.loc[name]
+        n = s.index.to_numpy(float)
+        k = int((exp.runs["controller"] == name).sum())
+        ax.fill_between(n, s["min"], s["max"], color=colors[name], alpha=0.2, lw=0)
+        ax.plot(n, s["mean"], color=colors[name], lw=1.4, label=f"{name} (mean of {k}, min–max shaded)")
+    if planned is not None:
+        ax.plot(np.arange(len(planned)), planned, color="#333333", lw=1.0, ls="--", label="planned (model) cost")
+    if mark_aborted:
+        first = True
+        for file in exp.runs.loc[exp.runs["status"] != ch.STATUS_COMPLETE, "file"]:
+            rows = exp.steps[exp.steps["file"] == file]
+            if not len(rows):
+                continue
+            last = rows.loc[rows["n"].idxmax()]
+            ax.plot([last["n"]], [last[column]], marker="x", ms=7, mew=1.5, ls="none",
+                    color=colors.get(last["controller"], "#000000"), label="aborted run (last state)" if first else None)
+            first = False
+    ax.set_xlabel("state index n")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=10)
+    ax.margins(x=0.01)
+    ax.set_ylim(bottom=min(0.0, ax.get_ylim()[0]))
+    # Below the axes: inside it hid the passage labels and, in figure 3a, the peaks.
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=7, frameon=False)
+    ax.grid(alpha=0.25, lw=0.5)
+    return fig
 
 
-def pareto_figure(scenario, front: Sequence, path: Path) -> Path:
-    """Length vs planned cost of the distinct paths of a Pareto sweep."""
+def incremental_cost_figure(exp: Any, colors: Mapping[str, str]):
+    """Fig. 3a: incremental cost at each state, mean over executions with min–max
+    shading per controller, high-cost passages highlighted, planned cost dashed.
+
+    Parameters
+    ----------
+    exp : Experiment
+    colors : mapping of controller -> colour
+    """
+    return _band_figure(exp, colors, "cost", "incremental cost (mm²)",
+                        "Incremental cost at each state", _planned_cost(exp), mark_aborted=False)
+
+
+def cumulative_cost_figure(exp: Any, colors: Mapping[str, str]):
+    """Fig. 3b: cumulative cost, mean with min–max shading per controller; aborted runs
+    marked where they stopped.
+
+    Parameters
+    ----------
+    exp : Experiment
+    colors : mapping of controller -> colour
+    """
+    planned = _planned_cost(exp)
+    if planned is not None:
+        planned = np.nancumsum(np.where(np.arange(len(planned)) == 0, 0.0, planned))
+    return _band_figure(exp, colors, "cumulative", "cumulative cost (mm²)",
+                        "Cumulative cost of execution", planned, mark_aborted=True)
+
+
+def corrections_figure(exp: Any, colors: Mapping[str, str]):
+    """Lateral offset per state, one panel per controller and one line per execution:
+    the zero-step oscillation shows as a zig-zag.
+
+    Uses the logged ``lateral`` (executed pose) when present, else the commanded
+    correction (``target`` offset from the path).
+
+    Parameters
+    ----------
+    exp : Experiment
+    colors : mapping of controller -> colour
+    """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.plot([p.length for p in front], [p.cost for p in front], "o-", color="#0072B2")
-    for p in front:
-        ax.annotate(f"w={p.w:.2f}", (p.length, p.cost), fontsize=7, xytext=(3, 3), textcoords="offset points")
-    ax.set_xlabel("path length (cells)")
-    ax.set_ylabel("planned cost (mm²)")
-    ax.set_title(f"{scenario.name}: Pareto front of the lattice planner", fontsize=9)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    steps = exp.steps
+    logged = "lateral" in steps and steps["lateral"].notna().any()
+    lateral = lateral_offset(steps, "reached" if logged else "target", exp.plans) * MM_PER_M
+    what = "executed pose" if logged else "commanded pose Q*_n"
+    k = max(1, len(exp.order))
+    fig, axes = plt.subplots(k, 1, figsize=(7.5, 0.6 + 1.5 * k), sharex=True, sharey=True,
+                             layout="constrained", squeeze=False)
+    passages = all_passages(exp)
+    for ax, name in zip(axes[:, 0], exp.order):
+        _shade_passages(ax, passages, label=ax is axes[0, 0])
+        ax.axhline(0.0, color="#666666", lw=0.6)
+        mine = steps["controller"] == name
+        for file, run in steps[mine].groupby("file", sort=True):
+            order = run["n"].argsort().to_numpy()
+            ax.plot(run["n"].to_numpy()[order], lateral[run.index].to_numpy()[order], color=colors[name],
+                    lw=0.8, alpha=0.7)
+        ax.set_ylabel(f"{name}\n(mm)", fontsize=8)
+        ax.grid(alpha=0.25, lw=0.5)
+    axes[-1, 0].set_xlabel("state index n")
+    fig.suptitle(f"Lateral offset of the {what} from the planned path (+ left of travel), one line per execution",
+                 fontsize=9)
+    return fig
+
+
+
+
+def passages_figure(exp: Any, colors: Mapping[str, str], scenario: Any = None,
+                    frames: Mapping[tuple[str, str], tuple[np.ndarray, str]] | None = None):
+    """Fig. 2 in spirit: per passage (rows) and controller (columns), the executed
+    footprints of every run over the real environment, and the deformed foam from a
+    logged camera frame when there is one.
+
+    Parameters
+    ----------
+    exp : Experiment
+    colors : mapping of controller -> colour
+    scenario : grc.scenario.Scenario, optional
+        For the real and model blocks and the robot footprint (else a 2 cm square
+        marks each reached position).
+    frames : mapping, optional
+        ``passage_frames`` output.
+    """
+    import matplotlib.collections as mcoll
+
+    from grc.core.geometry import transform_points
+
+    plt = _pyplot()
+    frames = frames or {}
+    passages = all_passages(exp) or [("whole path", 0, int(exp.steps["n"].max()) if len(exp.steps) else 0)]
+    footprint = (np.asarray(scenario.robot.footprint, dtype=float) if scenario is not None
+                 else np.array([[-0.01, -0.01], [0.01, -0.01], [0.01, 0.01], [-0.01, 0.01]]))
+    ncol, nrow = max(1, len(exp.order)), len(passages)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(0.4 + 2.5 * ncol, 0.6 + 2.5 * nrow), squeeze=False,
+                             layout="constrained")
+    plan = exp.plan
+    planned = np.asarray(plan["states"], dtype=float) if plan and plan.get("states") else None
+    steps = exp.steps
+    for r, (pname, first, last) in enumerate(passages):
+        inside = steps[(steps["n"] >= first) & (steps["n"] <= last)]
+        polys = {}
+        for name in exp.order:
+            rows = inside[inside["controller"] == name]
+            poses = rows[["reached_x", "reached_y", "reached_theta"]].to_numpy(float)
+            poses = poses[np.isfinite(poses).all(axis=1)]
+            polys[name] = [transform_points(q, footprint) * MM_PER_M for q in poses]
+        pts = [p for v in polys.values() for p in v]
+        if planned is not None and len(planned) > first:
+            seg = planned[first : last + 1]
+            pts += [transform_points(q, footprint) * MM_PER_M for q in seg]
+        if pts:
+            allp = np.vstack(pts)
+            lo, hi = allp.min(axis=0) - 15.0, allp.max(axis=0) + 15.0
+        else:
+            lo, hi = np.zeros(2), np.ones(2) * 100.0
+        for c, name in enumerate(exp.order):
+            ax = axes[r, c]
+            frame = frames.get((name, pname))
+            if frame is not None and scenario is not None:
+                ax.imshow(frame[0], origin="lower", extent=(0, scenario.real.width * MM_PER_M, 0,
+                                                            scenario.real.height * MM_PER_M),
+                          interpolation="nearest", alpha=0.9, zorder=0)
+            if scenario is not None:
+                for b in scenario.real.blocks:
+                    poly = np.vstack([b.polygon, b.polygon[:1]]) * MM_PER_M
+                    if frame is None:
+                        ax.fill(*poly.T, color="#DDDDDD", lw=0, zorder=0)
+                    ax.plot(*poly.T, color="#555555", lw=0.7, zorder=1)
+            if planned is not None:
+                ax.plot(planned[:, 0] * MM_PER_M, planned[:, 1] * MM_PER_M, color="#000000", lw=0.8, ls="--",
+                        zorder=2)
+            if polys[name]:
+                ax.add_collection(mcoll.PolyCollection(polys[name], closed=True, facecolors="none",
+                                                       edgecolors=colors[name], linewidths=0.5, alpha=0.45,
+                                                       zorder=3))
+            ax.set_xlim(lo[0], hi[0])
+            ax.set_ylim(lo[1], hi[1])
+            ax.set_aspect("equal", adjustable="box")
+            ax.tick_params(labelsize=6)
+            caption = f"{name}\n{pname}" + (f" · camera: {frame[1]}" if frame is not None else "")
+            ax.set_title(caption, fontsize=7, color=colors[name] if colors[name] != OKABE_ITO["yellow"] else "#000000")
+            if r == nrow - 1:
+                ax.set_xlabel("x (mm)", fontsize=7)
+            if c == 0:
+                ax.set_ylabel("y (mm)", fontsize=7)
+    fig.suptitle("Executed footprints of every run over the real foam (grey outlines: undeformed real blocks; "
+                 "dashed: planned path)", fontsize=8)
+    return fig
+
+
+def save_figure(fig, out: Path, stem: str, formats: Sequence[str]) -> list[Path]:
+    """Write ``fig`` as ``out/stem.<fmt>`` for each format and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib Figure
+    out : Path
+    stem : str
+    formats : sequence of {"png", "svg", "pdf"}
+    """
+    plt = _pyplot()
+    written = []
+    try:
+        for fmt in formats:
+            path = out / f"{stem}.{fmt}"
+            fig.savefig(path, dpi=DPI, metadata=_metadata(fmt))
+            written.append(path)
+    finally:
+        plt.close(fig)
+    return written
+
+
+def _metadata(fmt: str) -> dict[str, Any] | None:
+    # No creation dates, so reports of the same logs are byte-identical (svg, pdf).
+    if fmt == "svg":
+        return {"Date": None}
+    if fmt == "pdf":
+        return {"CreationDate": None}
+    return None
+
+
