@@ -33,16 +33,27 @@ def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> N
     LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper);
     without it, the newest one under logs/. Writes fig3a/fig3b (incremental and
     cumulative cost), fig2 (executed footprints per passage), the corrections figure,
-    summary.csv, summary.md and index.html.
+    the summary, claims and intervals tables (.csv, .md) and index.html, and prints
+    the run table and the claims. Exit 1 (report still written) if logs were skipped as
+    unreadable, a summary disagrees with its steps, or controllers have unequal runs.
     """
     from grc import report as grc_report
 
     exp = grc_report.load(logdir)
     result = grc_report.write_report(exp, out, formats)
     for note in result.notes:
-        click.echo(f"note: {note}", err=True)
-    click.echo(grc_report.markdown_table(grc_report.display_table(result.table)))
+        if note not in result.warnings:
+            click.echo(f"note: {note}", err=True)
+    click.echo(grc_report.terminal_table(result.table))
+    if result.claims is not None:
+        click.echo("")
+        click.echo(grc_report.terminal_claims(result.claims))
     click.echo(f"report: {len(result.files)} files -> {result.index}", err=True)
+    if result.warnings:
+        for warning in result.warnings:
+            click.echo(f"warning: {warning}", err=True)
+        click.echo(f"report: {len(result.warnings)} warning(s); the report covers the rest", err=True)
+        click.get_current_context().exit(1)
 
 
 @click.command()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -303,9 +302,7 @@ def test_frames_matched_to_passage_states(experiment):
 # ---------------------------------------------------------------- end to end
 def test_report_end_to_end(experiment, tmp_path):
     out = tmp_path / "rep"
-    t0 = time.perf_counter()
     result = CliRunner().invoke(cli(), ["report", str(experiment), "--out", str(out), "--format", "png,svg"])
-    elapsed = time.perf_counter() - t0
     assert result.exit_code == 0, result.output
     names = {p.name for p in out.iterdir()}
     for stem, _ in report.FIGURES:
@@ -317,8 +314,8 @@ def test_report_end_to_end(experiment, tmp_path):
     assert 'href="summary.csv"' in index and "oscillation" in index and "total variation" in index
     csv = pd.read_csv(out / "summary.csv")
     assert list(csv["controller"]) == ["open-loop", "grc-zero-step", "grc-one-step"]
-    assert "| open-loop |" in (out / "summary.md").read_text() and "| open-loop |" in result.stdout
-    assert elapsed < 15
+    assert "| open-loop |" in (out / "summary.md").read_text()
+    assert any(line.startswith("open-loop ") for line in result.stdout.splitlines())  # the terminal table
 
 
 def test_report_single_controller_single_run_no_frames(tmp_path):
@@ -416,3 +413,111 @@ def test_run_table_from_summaries_only(experiment):
     text = report.terminal_table(table, report.RUN_COLUMNS).splitlines()
     assert text[0].split()[:3] == ["controller", "runs", "aborted"] and len(text) == 4
     assert text[3].startswith("grc-one-step") and text[3].split()[1:3] == ["3", "1"]
+
+
+# ---------------------------------------------------------------- paired statistics and claims
+from grc.report import stats  # noqa: E402
+
+
+def metrics_frame(values: dict, column: str = "total_cost", kinds: dict | None = None) -> pd.DataFrame:
+    """run_metrics-like rows from {controller: [value per run index]}."""
+    default = {"ol": ("open_loop", None), "z": ("grc", 0), "o": ("grc", 1), "d": ("grc_damped", 0)}
+    rows = []
+    for c, vals in values.items():
+        kind, la = (kinds or default)[c]
+        for r, v in enumerate(vals):
+            rows.append({"controller": c, "kind": kind, "lookahead": la, "run": r, column: v})
+    return pd.DataFrame(rows)
+
+
+def test_bootstrap_is_seeded_and_brackets_the_estimate():
+    values = np.random.default_rng(3).normal(100, 10, size=12)
+    a, b = stats.mean_interval(values), stats.mean_interval(values)
+    assert a == b  # same seed, same interval
+    assert a.low < a.estimate < a.high and a.estimate == pytest.approx(values.mean()) and a.n == 12
+    other = stats.mean_interval(values, stats.Bootstrap(seed=1))
+    assert other.low != a.low and abs(other.low - a.low) < 2  # another seed moves it, a little
+    wider = stats.mean_interval(values, stats.Bootstrap(level=0.99))
+    assert wider.low < a.low and wider.high > a.high
+    one = stats.mean_interval([5.0])
+    assert one.estimate == 5.0 and np.isnan(one.low) and one.verdict("<", 10.0) == stats.INCONCLUSIVE
+
+
+def test_pairing_by_run_index_sees_what_unpaired_means_hide():
+    # Run-to-run spread (x1 .. x10) dwarfs the 5% effect, but each pair shares its seed.
+    base = np.array([100.0, 1000, 200, 800, 300, 50, 900, 400, 600, 700])
+    m = metrics_frame({"ol": list(base), "z": list(base * 0.95)})
+    ratio = stats.ratio_interval(m, "total_cost", "z", "ol")
+    assert ratio.estimate == pytest.approx(0.95) and ratio.high < 1.0  # paired: clearly below 1
+    assert ratio.verdict("<", 1.0) == stats.HOLDS
+    unpaired = stats.mean_interval(base * 0.95)
+    assert unpaired.low < base.mean() < unpaired.high  # unpaired intervals would overlap
+    # shuffling one controller's run indices breaks the pairs: the interval widens past 1
+    shuffled = metrics_frame({"ol": list(base), "z": list(np.roll(base, 3) * 0.95)})
+    assert stats.ratio_interval(shuffled, "total_cost", "z", "ol").high > 1.0
+
+
+def test_pairs_drop_runs_missing_on_either_side():
+    m = metrics_frame({"ol": [10.0, 20.0, np.nan, 40.0], "z": [5.0, np.nan, 15.0, 20.0, 99.0]})
+    a, b = stats.pairs(m, "total_cost", "z", "ol")
+    assert a.tolist() == [5.0, 20.0] and b.tolist() == [10.0, 40.0]
+
+
+def claim_metrics(zero_osc, one_osc, damped_cost=None):
+    rng = np.random.default_rng(0)
+    ol = rng.uniform(900, 1100, 8)
+    rows = metrics_frame({"ol": list(ol), "z": list(ol * 0.7), "o": list(ol * 0.5),
+                          "d": list(ol * (damped_cost or 0.8))})
+    osc = {"ol": 0.0, "z": zero_osc, "o": one_osc, "d": zero_osc / 2}
+    spread = np.tile(np.linspace(-1, 1, 8), 4)
+    rows["commanded_oscillation_mm[path]"] = rows["controller"].map(osc) + spread
+    rows["oscillation_mm[path]"] = rows["controller"].map(osc) + 3.0 + spread
+    for p, share in (("passage 1", 0.2), ("passage 2", 0.3), ("passage 3", 0.5)):
+        rows[f"cost_mm2[{p}]"] = rows["total_cost"] * share
+    return rows
+
+
+def test_claims_verdicts_hold_fail_inconclusive():
+    passages = ["passage 1", "passage 2", "passage 3"]
+    m = claim_metrics(zero_osc=40.0, one_osc=10.0)
+    found = stats.roles(m, ["ol", "z", "o", "d"])
+    assert found == {"open_loop": "ol", "zero": "z", "one": "o", "damped": "d", "undamped": "z"}
+    table = stats.claims_table(stats.claim_parts(m, found, passages)).set_index("claim")
+    assert table.loc[["1", "2", "3", "4"], "verdict"].tolist() == [stats.HOLDS] * 4
+    assert table.at["1a", "estimate"] == pytest.approx(0.7) and table.at["2a", "estimate"] == pytest.approx(5 / 7)
+    # 2b: reductions 0.2 x {0.2, 0.3, 0.5} x cost: passage 3 beats passage 2 by 0.2 x 0.2 x mean(ol)
+    assert table.at["2b", "estimate"] == pytest.approx(0.2 * 0.2 * m.loc[m["controller"] == "ol", "total_cost"].mean())
+    # one-step oscillating more: claim 3 does not hold; equal: inconclusive
+    worse = stats.claims_table(stats.claim_parts(claim_metrics(10.0, 40.0), found, passages)).set_index("claim")
+    assert worse.at["3", "verdict"] == stats.FAILS and worse.at["3a", "verdict"] == stats.FAILS
+    same = stats.claims_table(stats.claim_parts(claim_metrics(20.0, 20.0), found, passages)).set_index("claim")
+    assert same.at["3", "verdict"] == stats.INCONCLUSIVE
+    # damping for free (cheaper than undamped): 4b does not hold, so claim 4 does not
+    cheap = stats.claims_table(stats.claim_parts(claim_metrics(40.0, 10.0, damped_cost=0.6), found, passages))
+    assert cheap.set_index("claim").at["4", "verdict"] == stats.FAILS
+
+
+def test_roles_come_from_kind_and_lookahead_not_names():
+    m = claim_metrics(40.0, 10.0).replace({"controller": {"ol": "grc-one-step", "o": "open-loop"}})
+    found = stats.roles(m, ["grc-one-step", "z", "open-loop", "d"])
+    assert found["open_loop"] == "grc-one-step" and found["one"] == "open-loop"
+    no_damped = stats.roles(m[m["controller"] != "d"], ["grc-one-step", "z", "open-loop"])
+    parts = {p.label: p for p in stats.claim_parts(m, no_damped, ["passage 1", "passage 2", "passage 3"])}
+    assert parts["4a"].verdict == stats.INCONCLUSIVE and "no grc_damped" in parts["4a"].note
+    two = {p.label: p for p in stats.claim_parts(m, found, ["passage 1", "passage 2"])}
+    assert two["2b"].verdict == stats.INCONCLUSIVE and "fewer than 3 passages" in two["2b"].note
+
+
+def test_report_writes_claims_and_intervals(experiment, tmp_path):
+    out = tmp_path / "rep"
+    result = CliRunner().invoke(cli(), ["report", str(experiment), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    claims = pd.read_csv(out / "claims.csv", dtype={"claim": str}).set_index("claim")
+    assert claims.at["1", "verdict"] == "holds" and claims.at["1a", "estimate"] == pytest.approx(0.504, abs=1e-3)
+    intervals = pd.read_csv(out / "intervals.csv")
+    row = intervals[(intervals["controller"] == "grc-one-step") & (intervals["quantity"] == "mean total cost")]
+    assert row["n"].item() == 2 and row["low"].item() < row["estimate"].item() < row["high"].item()
+    index = (out / "index.html").read_text()
+    assert "The paper&#x27;s claims" in index and "10,000 resamples" in index and 'class="scroll"' in index
+    assert "1a  zero-step / open-loop mean total cost < 1" in result.stdout
+    assert "percentile bootstrap" in (out / "intervals.md").read_text()

@@ -24,13 +24,17 @@ from grc.report.experiment import (DEFAULT_ROOT, Experiment, controller_order, e
                                    find_experiment, frame_states, load, passage_frames)
 from grc.report.metrics import (DEFINITIONS, MM_PER_M, all_passages, lateral_offset, passage_cost_means,
                                 passage_spans, path_oscillation, run_passages, state_stats)
+from grc.report import stats
+from grc.report.metrics import run_metrics, verify_experiment, verify_totals
 from grc.report.site import FIGURES, FORMATS, ReportResult, parse_formats, write_report
-from grc.report.tables import RUN_COLUMNS, display_table, markdown_table, summary_table, terminal_table
+from grc.report.tables import (RUN_COLUMNS, claims_display, display_table, interval_display, markdown_table,
+                               summary_table, terminal_claims, terminal_table)
 
 __all__ = [
     "DEFAULT_ROOT", "DEFINITIONS", "Experiment", "FIGURES", "FORMATS", "MM_PER_M", "OKABE_ITO", "RUN_COLUMNS", "ReportResult",
     "all_passages", "controller_colors", "controller_order", "display_table", "experiment_colors",
     "experiment_dirs", "find_experiment", "frame_states", "lateral_offset", "load", "markdown_table",
     "parse_formats", "passage_cost_means", "passage_frames", "passage_spans", "path_oscillation",
-    "run_passages", "state_stats", "summary_table", "terminal_table", "write_report",
+    "run_metrics", "run_passages", "state_stats", "stats", "summary_table", "terminal_claims", "terminal_table",
+    "verify_experiment", "verify_totals", "write_report", "claims_display", "interval_display",
 ]

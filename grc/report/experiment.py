@@ -94,6 +94,7 @@ class Experiment:
     metas: dict[str, dict[str, Any] | None]
     order: list[str]
     notes: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def scenario_name(self) -> str | None:

@@ -336,3 +336,145 @@ def _mean(values: Any) -> float:
     arr = arr[np.isfinite(arr)]
     return float(arr.mean()) if arr.size else float("nan")
 
+
+
+def run_metrics(steps: "pd.DataFrame | None", runs: "pd.DataFrame",
+                plans: Mapping[str, Mapping[str, Any] | None] | None = None) -> "pd.DataFrame":
+    """One row per execution: its identity and every per-run quantity the statistics use.
+
+    Parameters
+    ----------
+    steps : DataFrame or None
+        Step rows (``grc.logs.read``); None gives the totals only.
+    runs : DataFrame
+        Run rows (``grc.logs.summaries``).
+    plans : mapping of controller -> plan, optional
+        Passage spans and ``Q_0`` (as for ``run_passages``).
+
+    Returns
+    -------
+    DataFrame
+        Columns ``controller, kind, lookahead, run, file, status, complete,
+        total_cost`` (mm², NaN unless complete), then per passage ``cost_mm2[<p>]``,
+        ``oscillation_mm[<p>]``, ``commanded_oscillation_mm[<p>]`` (NaN unless the run
+        executed the passage's last state), and ``oscillation_mm[path]``,
+        ``commanded_oscillation_mm[path]`` (NaN unless complete), ``replans`` if the
+        runs table has that column. Runs are paired across controllers by ``run``.
+    """
+    import pandas as pd
+
+    keep = [c for c in ("controller", "kind", "lookahead", "run", "file", "status") if c in runs]
+    out = runs[keep].copy().reset_index(drop=True)
+    out["complete"] = out["status"] == ch.STATUS_COMPLETE
+    total = pd.to_numeric(runs["total_cost"], errors="coerce").to_numpy(float) if "total_cost" in runs \
+        else np.full(len(runs), np.nan)
+    out["total_cost"] = np.where(out["complete"], total, np.nan)
+    if "replans" in runs:
+        out["replans"] = pd.to_numeric(runs["replans"], errors="coerce").to_numpy(float)
+    if steps is None or not len(steps):
+        return out
+    executed = lateral_offset(steps, "reached", plans)
+    commanded = lateral_offset(steps, "target", plans)
+    for label, lat in (("oscillation_mm", executed), ("commanded_oscillation_mm", commanded)):
+        per = run_passages(steps, plans, lat)
+        if label == "oscillation_mm" and len(per):
+            done = per[per["completed"].astype(bool)]
+            costs = done.pivot_table(index="file", columns="passage", values="cost", aggfunc="first")
+            for p in dict.fromkeys(per["passage"]):
+                out[f"cost_mm2[{p}]"] = out["file"].map(costs[p]) if p in costs else np.nan
+        if len(per):
+            done = per[per["completed"].astype(bool)]
+            tv = done.pivot_table(index="file", columns="passage", values="oscillation_mm", aggfunc="first")
+            for p in dict.fromkeys(per["passage"]):
+                out[f"{label}[{p}]"] = out["file"].map(tv[p]) if p in tv else np.nan
+        path = path_oscillation(steps, lat)
+        out[f"{label}[path]"] = np.where(out["complete"], out["file"].map(path), np.nan)
+    return out
+
+
+def verify_totals(steps: "pd.DataFrame", summary: Mapping[str, Any] | None, rtol: float = 1e-6) -> list[str]:
+    """Problems of one run's summary against its own steps (empty: consistent).
+
+    The same checks ``grc.logs.verify`` makes on the logs branch (dedupe there when it
+    lands): a complete run has a finite ``total_cost`` equal to the sum of its step
+    costs within ``rtol`` relative (1e-9 mm² absolute for zero), one step per state
+    ``1..steps`` with no gaps or repeats, and ``steps`` equal to the steps logged.
+
+    Parameters
+    ----------
+    steps : DataFrame
+        The run's step rows (``n``, ``cost``).
+    summary : mapping or None
+        Its ``/grc/summary`` (``status``, ``total_cost``, ``steps``).
+    rtol : float
+        Relative tolerance on the total.
+
+    >>> import pandas as pd
+    >>> s = pd.DataFrame({"n": [1, 2], "cost": [1.0, 2.0]})
+    >>> verify_totals(s, {"status": "complete", "total_cost": 3.0, "steps": 2})
+    []
+    >>> verify_totals(s, {"status": "complete", "total_cost": None, "steps": 2})
+    ['total_cost is null on a complete run']
+    """
+    import pandas as pd
+
+    if summary is None:
+        return ["no /grc/summary"]
+    problems: list[str] = []
+    n = pd.to_numeric(steps["n"], errors="coerce").to_numpy(float) if "n" in steps else np.zeros(0)
+    cost = pd.to_numeric(steps["cost"], errors="coerce").to_numpy(float) if "cost" in steps else np.zeros(0)
+    counts = pd.Series(n).value_counts()
+    repeated = sorted(int(k) for k, v in counts.items() if v > 1 and np.isfinite(k))
+    if repeated:
+        problems.append(f"state(s) {', '.join(map(str, repeated[:5]))} logged more than once")
+    declared = summary.get("steps")
+    if isinstance(declared, (int, float)) and not isinstance(declared, bool) and math.isfinite(declared):
+        missing = sorted(set(range(1, int(declared) + 1)) - {int(k) for k in n if np.isfinite(k)})
+        if missing:
+            problems.append(f"{len(missing)} step(s) missing (e.g. state {missing[0]}) of {int(declared)}")
+        if len(n) != int(declared) and not missing and not repeated:
+            problems.append(f"summary says {int(declared)} steps, {len(n)} logged")
+    total = summary.get("total_cost")
+    complete = summary.get("status") == ch.STATUS_COMPLETE
+    if total is None or (isinstance(total, float) and not math.isfinite(total)):
+        if complete:
+            problems.append("total_cost is null on a complete run")
+        return problems
+    if isinstance(total, bool) or not isinstance(total, (int, float)):
+        return problems + [f"total_cost is not a number ({total!r})"]
+    summed = float(np.nansum(cost))
+    if not np.isfinite(cost).all() and complete:
+        problems.append(f"{int((~np.isfinite(cost)).sum())} step cost(s) are null")
+    if abs(summed - total) > max(rtol * max(abs(summed), abs(total)), 1e-9):
+        problems.append(f"total_cost {total:.6g} mm² != sum of step costs {summed:.6g} mm²")
+    return problems
+
+
+def verify_experiment(steps: "pd.DataFrame", runs: "pd.DataFrame") -> dict[str, list[str]]:
+    """``verify_totals`` for every run: file -> its problems (only runs that have some).
+
+    Parameters
+    ----------
+    steps : DataFrame
+        Step rows of all runs (``file`` column).
+    runs : DataFrame
+        Run rows (``file``, ``status``, ``total_cost``, ``steps``).
+    """
+    by_file = dict(tuple(steps.groupby("file", sort=False))) if len(steps) and "file" in steps else {}
+    empty = steps.iloc[0:0]
+    out: dict[str, list[str]] = {}
+    for row in runs.to_dict("records"):
+        if row.get("status") not in (ch.STATUS_COMPLETE, ch.STATUS_ABORTED):
+            continue
+        summary = {k: (None if _missing(row.get(k)) else row.get(k)) for k in ("status", "total_cost", "steps")}
+        problems = verify_totals(by_file.get(row["file"], empty), summary)
+        if problems:
+            out[str(row["file"])] = problems
+    return out
+
+
+def _missing(value: Any) -> bool:
+    try:
+        return value is None or bool(value != value)
+    except (TypeError, ValueError):
+        return False

@@ -228,3 +228,75 @@ def terminal_table(table: "pd.DataFrame", columns: Sequence[str] | None = None) 
         cells = [v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths))]
         lines.append("  ".join(cells).rstrip())
     return "\n".join(lines)
+
+
+def _fmt_unit(unit: str) -> str:
+    return {"mm²": "{:.1f}", "ratio": "{:.3f}", "mm": "{:.2f}"}.get(unit, "{:.4g}")
+
+
+def _cell(value: Any, fmt: str) -> str:
+    return "" if value is None or value != value else fmt.format(float(value))
+
+
+def interval_display(table: "pd.DataFrame") -> "pd.DataFrame":
+    """``stats.interval_table`` as strings: estimate, ``[low, high]``, n.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Columns ``controller, quantity, unit, estimate, low, high, n``.
+    """
+    import pandas as pd
+
+    rows = []
+    for r in table.to_dict("records"):
+        fmt = _fmt_unit(r["unit"])
+        ci = "" if r["low"] != r["low"] else f"[{_cell(r['low'], fmt)}, {_cell(r['high'], fmt)}]"
+        unit = "" if r["unit"] == "ratio" else f" ({r['unit']})"
+        rows.append({"controller": r["controller"], "quantity": f"{r['quantity']}{unit}",
+                     "estimate": _cell(r["estimate"], fmt), "95% interval": ci, "n": str(r["n"])})
+    return pd.DataFrame(rows, columns=["controller", "quantity", "estimate", "95% interval", "n"])
+
+
+def claims_display(table: "pd.DataFrame") -> "pd.DataFrame":
+    """``stats.claims_table`` as strings: claim, statement, estimate, ``[low, high]``,
+    pairs, verdict (claim rows in bold), note.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Columns ``claim, statement, unit, estimate, low, high, n, verdict, note``.
+    """
+    import pandas as pd
+
+    rows = []
+    for r in table.to_dict("records"):
+        fmt = _fmt_unit(r["unit"])
+        head = "." not in r["claim"] and r["claim"].isdigit()
+        ci = "" if r["low"] != r["low"] else f"[{_cell(r['low'], fmt)}, {_cell(r['high'], fmt)}]"
+        unit = "" if r["unit"] in ("ratio", "") else f" {r['unit']}"
+        n = r["n"]
+        rows.append({"claim": r["claim"], "statement": r["statement"],
+                     "estimate": _cell(r["estimate"], fmt) + (unit if r["estimate"] == r["estimate"] else ""),
+                     "95% interval": ci, "pairs": "" if n is None or n is pd.NA else str(n),
+                     "verdict": r["verdict"].upper() if head else r["verdict"], "note": r["note"]})
+    return pd.DataFrame(rows, columns=["claim", "statement", "estimate", "95% interval", "pairs", "verdict", "note"])
+
+
+def terminal_claims(claims: "pd.DataFrame") -> str:
+    """The claims table, compact for a terminal: one line per claim and part.
+
+    Parameters
+    ----------
+    claims : DataFrame
+        ``stats.claims_table`` output.
+    """
+    shown = claims_display(claims)
+    width = max(len(s) for s in shown["statement"])
+    lines = []
+    for r in shown.to_dict("records"):
+        head = r["claim"].isdigit()
+        text = f"{r['claim']:<3} {r['statement']:<{width}}"
+        detail = " ".join(v for v in (r["estimate"], r["95% interval"]) if v) or r["note"]
+        lines.append(f"{text}  {r['verdict']:<13} {'' if head else detail}")
+    return "\n".join(line.rstrip() for line in lines)
