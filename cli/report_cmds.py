@@ -30,7 +30,8 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> None:
     """Write the paper's figures and a summary table for the logs in LOGDIR.
 
-    LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper);
+    LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper)
+    or a sweep folder (holding sweep.json, from grc sweep: then the sweep report);
     without it, the newest one under logs/. Writes fig3a/fig3b (incremental and
     cumulative cost), fig2 (executed footprints per passage), the corrections figure,
     the summary, claims and intervals tables (.csv, .md) and index.html, and prints
@@ -38,7 +39,14 @@ def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> N
     unreadable, a summary disagrees with its steps, or controllers have unequal runs.
     """
     from grc import report as grc_report
+    from grc.report import sweep as grc_sweep
 
+    if grc_sweep.is_sweep(logdir):
+        swept = grc_sweep.write_sweep_report(logdir, out, formats)
+        click.echo(grc_sweep.terminal_sweep(swept.table, grc_sweep.read_sweep(logdir).keys))
+        click.echo(f"sweep report: {len(swept.files)} files -> {swept.index}", err=True)
+        _warn_exit(swept.warnings)
+        return
     exp = grc_report.load(logdir)
     result = grc_report.write_report(exp, out, formats)
     for note in result.notes:
@@ -49,11 +57,17 @@ def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> N
         click.echo("")
         click.echo(grc_report.terminal_claims(result.claims))
     click.echo(f"report: {len(result.files)} files -> {result.index}", err=True)
-    if result.warnings:
-        for warning in result.warnings:
-            click.echo(f"warning: {warning}", err=True)
-        click.echo(f"report: {len(result.warnings)} warning(s); the report covers the rest", err=True)
-        click.get_current_context().exit(1)
+    _warn_exit(result.warnings)
+
+
+def _warn_exit(warnings: list[str]) -> None:
+    """Print the report's warnings and exit 1 if there are any (the report is written)."""
+    if not warnings:
+        return
+    for warning in warnings:
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"report: {len(warnings)} warning(s); the report covers the rest", err=True)
+    click.get_current_context().exit(1)
 
 
 @click.command()

@@ -521,3 +521,77 @@ def test_report_writes_claims_and_intervals(experiment, tmp_path):
     assert "The paper&#x27;s claims" in index and "10,000 resamples" in index and 'class="scroll"' in index
     assert "1a  zero-step / open-loop mean total cost < 1" in result.stdout
     assert "percentile bootstrap" in (out / "intervals.md").read_text()
+
+
+# ---------------------------------------------------------------- sweeps
+from grc.report import sweep as grc_sweep  # noqa: E402
+
+
+def write_sweep(root: Path, grid: dict, runs: int = 2) -> Path:
+    """A sweep folder like ``grc sweep`` makes: a point per grid combination, zero-step's
+    cost scaled by the product of the point's values (open loop's scale is 3)."""
+    import itertools
+    import json
+
+    keys = list(grid)
+    points = []
+    for combo in itertools.product(*grid.values()):
+        values = dict(zip(keys, combo))
+        name = ",".join(f"{k}={v}" for k, v in values.items())
+        factor = float(np.prod(combo))
+        write_experiment(root / name, ["open-loop", "grc-zero-step"], runs=runs, frames=False,
+                         scale={"grc-zero-step": factor})
+        points.append({"name": name, "values": values, "experiment": f"{name}/quick"})
+    (root / "sweep.json").write_text(json.dumps({"scenario": "quick", "keys": keys, "runs": runs, "points": points}))
+    return root
+
+
+def test_sweep_report_one_key(tmp_path):
+    root = write_sweep(tmp_path / "sw", {"perception.influence": [0.5, 1.0, 2.0]})
+    result = CliRunner().invoke(cli(), ["report", str(root)])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(root / "report" / "sweep.csv")
+    assert len(table) == 6 and set(table["controller"]) == {"open-loop", "grc-zero-step"}
+    zero = table[table["controller"] == "grc-zero-step"].set_index("perception.influence")
+    # zero-step's per-state cost is 1.5 x factor against open loop's 3 (plus the same +0.1 x run)
+    base = 10 * 11 + 19
+    for f in (0.5, 1.0, 2.0):
+        expected = (1.5 * f * base + 1.5) / (3 * base + 1.5)
+        assert zero.at[f, "ratio_open_loop"] == pytest.approx(expected, rel=1e-6)
+        assert zero.at[f, "ratio_low"] <= zero.at[f, "ratio_open_loop"] <= zero.at[f, "ratio_high"]
+    assert (table["pairs"] == 2).all()
+    names = {p.name for p in (root / "report").iterdir()}
+    assert {"ratio_vs_perception_influence.png", "sweep.md", "index.html"} <= names
+    assert "ratio_heatmap.png" not in names
+    assert "grc-zero-step" in result.stdout and "perception.influence" in result.stdout
+
+
+def test_sweep_report_two_keys_heatmap_and_a_broken_point(tmp_path):
+    root = write_sweep(tmp_path / "sw", {"a": [1, 2], "b": [0.5, 1]}, runs=2)
+    for f in (root / "a=2,b=1" / "quick").rglob("*.mcap"):
+        f.write_bytes(b"garbage")
+    result = CliRunner().invoke(cli(), ["report", str(root), "--format", "png,svg"])
+    assert result.exit_code == 1, result.output  # a point skipped: report written, exit 1
+    assert "point a=2,b=1: skipped" in result.stderr
+    names = {p.name for p in (root / "report").iterdir()}
+    assert {"ratio_vs_a.png", "ratio_vs_b.png", "ratio_heatmap.png", "ratio_heatmap.svg"} <= names
+    table = pd.read_csv(root / "report" / "sweep.csv")
+    assert len(table) == 6  # 3 readable points x 2 controllers
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not valid JSON"), ('{"keys": []}', "not a sweep file"),
+    ('{"points": [{"name": "x", "values": {}, "experiment": "../../etc"}]}', "inside the sweep folder"),
+    ('{"points": []}', "no points"),
+])
+def test_bad_sweep_file_is_exit_2(tmp_path, content, message):
+    (tmp_path / "sweep.json").write_text(content)
+    result = CliRunner().invoke(cli(), ["report", str(tmp_path)])
+    assert result.exit_code == 2 and message in result.stderr and "Traceback" not in result.output
+    assert not (tmp_path / "report").exists()
+
+
+def test_sweep_file_fifo_is_refused(tmp_path):
+    os.mkfifo(tmp_path / "sweep.json")
+    result = CliRunner().invoke(cli(), ["report", str(tmp_path)])
+    assert result.exit_code == 2 and "not a regular file" in result.stderr

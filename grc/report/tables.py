@@ -219,13 +219,24 @@ def terminal_table(table: "pd.DataFrame", columns: Sequence[str] | None = None) 
     """
     if columns is None:
         columns = list(RUN_COLUMNS) + [c for c in table.columns if c.startswith("cost_mm2[")]
-    shown = display_table(table[[c for c in columns if c in table.columns]])
+    return terminal_rows(display_table(table[[c for c in columns if c in table.columns]]))
+
+
+def terminal_rows(shown: "pd.DataFrame", left: int = 1) -> str:
+    """A DataFrame of strings as fixed-width text: the first ``left`` columns
+    left-aligned, the rest right-aligned.
+
+    Parameters
+    ----------
+    shown : DataFrame of str
+    left : int
+    """
     cols = [str(c) for c in shown.columns]
     rows = [cols] + [[str(v) for v in r] for r in shown.itertuples(index=False)]
     widths = [max(len(r[i]) for r in rows) for i in range(len(cols))]
     lines = []
     for r in rows:
-        cells = [v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths))]
+        cells = [v.ljust(w) if i < left else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths))]
         lines.append("  ".join(cells).rstrip())
     return "\n".join(lines)
 
