@@ -92,17 +92,33 @@ def check(logdir: Path, baseline_file: Path, rtol: float | None, atol: float | N
     atol = grc_check.DEFAULT_ATOL_MM2 if atol is None else atol
     if not update:
         baseline = grc_check.read_baseline(baseline_file)  # before reading logs: a missing file is quick to say
-    current = grc_check.statistics(logdir)
+    current, problems = grc_check.measure(logdir)
     if update:
+        if problems:
+            _problems(logdir, current, problems, "; baseline not written")
+            click.get_current_context().exit(1)
         grc_check.write_baseline(baseline_file, current)
         click.echo(f"baseline written: {baseline_file} ({len(current['controllers'])} controllers)")
         return
     comparison = grc_check.compare(current, baseline, rtol, atol)
     tolerance = f"rtol {rtol:g}, atol {atol:g} mm^2"
-    if comparison.ok:
+    if comparison.ok and not problems:
         click.echo(f"check: ok, {comparison.checked} statistics within tolerance ({tolerance}) of {baseline_file}")
         return
-    click.echo(grc_check.format_changes(comparison))
-    click.echo(f"check: {len(comparison.changes)} of {comparison.checked} statistics moved beyond tolerance "
-               f"({tolerance}) from {baseline_file}; if intended, rerun with --update")
+    if not comparison.ok:
+        click.echo(grc_check.format_changes(comparison))
+        click.echo(f"check: {len(comparison.changes)} of {comparison.checked} statistics moved beyond tolerance "
+                   f"({tolerance}) from {baseline_file}; if intended, rerun with --update")
+    if problems:
+        _problems(logdir, current, problems, "")
     click.get_current_context().exit(1)
+
+
+def _problems(logdir: Path, current: dict, problems: list[str], suffix: str) -> None:
+    """Say what the check could not trust: each problem, then a count of unread logs."""
+    for problem in problems:
+        click.echo(f"check: problem: {problem}", err=True)
+    unread = sum(p.startswith("skipped ") for p in problems)
+    read = sum(int(c.get("runs") or 0) for c in current["controllers"].values())
+    click.echo(f"check: failed: {len(problems)} problem(s) in {logdir}: {unread} of {unread + read} log(s) could "
+               f"not be read, {len(problems) - unread} other problem(s) listed above{suffix}")

@@ -171,3 +171,41 @@ def test_format_changes_table():
     assert text[0].split() == ["controller", "statistic", "baseline", "current", "change", "change", "%", "verdict"]
     assert text[2].split() == ["c", "mean_total_cost", "100", "200", "+100", "+100.0%", "regression"]
     assert text[3].split()[:2] == ["d", "controller"] and text[3].endswith("missing")
+
+
+# ---------------------------------------------------------------- hostile logs and baselines
+def test_null_total_in_a_complete_run_fails(logs_root, reference):
+    exp_dir = write_experiment(logs_root / "nulltotal", runs=2, frames=False,
+                               summary_patch={("grc-zero-step", 0): {"total_cost": None}})
+    result = run_check(exp_dir, reference[1])
+    assert result.exit_code == 1, result.output
+    assert "total_cost is null on a complete run" in result.stderr and "check: ok" not in result.output
+    assert "check: failed: 1 problem(s)" in result.output
+
+
+def test_unreadable_logs_are_counted(logs_root, reference):
+    exp_dir = write_experiment(logs_root / "damaged", runs=2, frames=False)
+    (exp_dir / "open-loop" / "run-001.mcap").write_bytes(b"garbage")
+    result = run_check(exp_dir, reference[1])
+    assert result.exit_code == 1
+    assert "1 of 6 log(s) could not be read" in result.output and "Traceback" not in result.output
+    update = run_check(exp_dir, logs_root / "from-damaged.json", "--update")
+    assert update.exit_code == 1 and "baseline not written" in update.output
+    assert not (logs_root / "from-damaged.json").exists()
+
+
+def test_fifo_baseline_does_not_hang(reference, tmp_path):
+    import os
+
+    fifo = tmp_path / "baseline.json"
+    os.mkfifo(fifo)
+    result = run_check(reference[0], fifo)
+    assert result.exit_code == 2 and "not a regular file" in result.stderr
+
+
+def test_huge_baseline_is_refused(reference, tmp_path):
+    big = tmp_path / "big.json"
+    with open(big, "wb") as f:
+        f.truncate(check.MAX_BASELINE_BYTES + 1)
+    result = run_check(reference[0], big)
+    assert result.exit_code == 2 and "at most" in result.stderr

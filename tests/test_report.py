@@ -66,11 +66,16 @@ def _frame_image(s, n: int) -> np.ndarray:
 
 
 def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: bool = True, lateral: bool = True,
-                     abort: dict | None = None, scale: dict | None = None, name: str = "quick") -> Path:
+                     abort: dict | None = None, scale: dict | None = None, name: str = "quick",
+                     summary_patch: dict | None = None, sha: dict | None = None,
+                     replans: dict | None = None) -> Path:
     """Write ``root/<name>/<controller>/run-NNN.mcap`` the way the executor does.
 
     ``abort``: {controller: (run, last_state)} runs that stop early (status aborted).
     ``scale``: {controller: factor} multiplies that controller's costs.
+    ``summary_patch``: {(controller, run): {field: value}} overrides summary fields.
+    ``sha``: {controller: sha256} logs another scenario version for that controller.
+    ``replans``: {(controller, run): [state n, ...]} writes a /grc/replan message there.
     """
     s = scenario_from_data(SCENARIO)
     resolved = dict(s.resolved, name=name)
@@ -90,7 +95,8 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
             last = stop[1] if stop and stop[0] == r else N_STEPS
             path = logs.run_path(root, name, c, r)
             with logs.RunWriter(path, start_ns=START_NS + r) as w:
-                w.meta({"scenario": resolved, "scenario_sha256": s.sha256, "backend": "sim", "seed": r, "run": r,
+                w.meta({"scenario": resolved, "scenario_sha256": (sha or {}).get(c, s.sha256), "backend": "sim",
+                        "seed": r, "run": r,
                         "controller": {"name": c, "kind": kind, "lookahead": lookahead, "alpha": 0.5,
                                        "metric": [1.0, 1.0, 0.05]}})
                 w.plan(plan)
@@ -115,7 +121,8 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
                     w.step(step)
                 w.summary({"status": "complete" if last == N_STEPS else "aborted",
                            "reason": None if last == N_STEPS else "sim exploded", "total_cost": total,
-                           "steps": last, "wall_s": 1.0, "peak_penetration": (10.0 * k + r) / 1e3, "oscillation": None})
+                           "steps": last, "wall_s": 1.0, "peak_penetration": (10.0 * k + r) / 1e3, "oscillation": None,
+                           **(summary_patch or {}).get((c, r), {})})
     return root / name
 
 
@@ -381,6 +388,83 @@ def test_damaged_log_is_skipped_with_a_note(tmp_path):
     bad.write_bytes(b"garbage")
     exp = report.load(exp_dir)
     assert len(exp.runs) == 1 and any("skipped" in n and "run-001" in n for n in exp.notes)
+    assert exp.warnings and "run-001" in exp.warnings[0]
+
+
+# ---------------------------------------------------------------- hostile folders
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "fifo", "empty"])
+def test_unreadable_log_is_listed_the_rest_reported_exit_1(tmp_path, damage):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=3, frames=False)
+    bad = exp_dir / "grc-zero-step" / "run-001.mcap"
+    data = bad.read_bytes()
+    bad.unlink()
+    if damage == "fifo":
+        os.mkfifo(bad)  # must not be opened: it would block the report forever
+    else:
+        bad.write_bytes({"garbage": b"garbage" * 100, "truncated": data[: len(data) // 3], "empty": b""}[damage])
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 1, result.output
+    expected = "log without its summary" if damage == "truncated" else "warning: skipped"
+    assert expected in result.stderr and "run-001.mcap" in result.stderr
+    assert "Traceback" not in result.output
+    table = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller")
+    if damage in ("garbage", "fifo", "empty"):
+        assert table.at["grc-zero-step", "runs"] == 2 and table.at["open-loop", "runs"] == 3
+        assert "unequal run counts" in result.stderr  # 3 vs 2: flagged too
+    assert "run-001.mcap" in (exp_dir / "report" / "index.html").read_text()  # listed in the report too
+
+
+def test_two_versions_of_one_scenario_are_refused(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=2, frames=False,
+                               sha={"grc-zero-step": "f" * 64})
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 2 and "2 versions of the scenario" in result.stderr
+    assert "ffffffffffff" in result.stderr and "Traceback" not in result.output
+    assert not (exp_dir / "report").exists()
+
+
+def test_unequal_run_counts_are_flagged_exit_1(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=3, frames=False)
+    (exp_dir / "grc-zero-step" / "run-000.mcap").unlink()  # as after a Ctrl-C and a partial resume
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 1
+    assert "unequal run counts per controller (open-loop 3, grc-zero-step 2)" in result.stderr
+    claims = pd.read_csv(exp_dir / "report" / "claims.csv", dtype={"claim": str}).set_index("claim")
+    assert claims.at["1a", "n"] == 2  # pairs only where both ran
+    assert "unequal run counts" in (exp_dir / "report" / "index.html").read_text()
+
+
+def test_same_counts_different_run_indices_are_flagged(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=2, frames=False)
+    src = exp_dir / "grc-zero-step" / "run-001.mcap"
+    src.rename(exp_dir / "grc-zero-step" / "run-005.mcap")  # the meta still says run 1: rewrite it properly
+    exp = report.load(exp_dir)
+    assert not exp.warnings  # the meta's run index wins; renaming a file changes nothing
+    runs = exp.runs.copy()
+    runs.loc[runs["controller"] == "grc-zero-step", "run"] = [4, 5]
+    assert "different run indices (0 in common of 2)" in report.experiment.run_count_problems(runs, exp.order)[0]
+
+
+@pytest.mark.parametrize("patch, message", [
+    ({"total_cost": None}, "total_cost is null on a complete run"),
+    ({"total_cost": 1.0}, "!= sum of step costs"),
+    ({"steps": 40}, "step(s) missing"),
+])
+def test_summary_checked_against_its_steps(tmp_path, patch, message):
+    exp_dir = write_experiment(tmp_path, ["open-loop"], runs=2, frames=False, summary_patch={("open-loop", 1): patch})
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 1 and message in result.stderr and "run-001.mcap" in result.stderr
+
+
+def test_verify_totals_cases():
+    steps = pd.DataFrame({"n": [1, 2, 2, 4], "cost": [1.0, 2.0, 2.0, np.nan]})
+    problems = report.verify_totals(steps, {"status": "complete", "total_cost": 5.0, "steps": 4})
+    assert any("logged more than once" in p for p in problems) and any("missing" in p for p in problems)
+    assert any("null" in p for p in problems)
+    ok = pd.DataFrame({"n": [1, 2], "cost": [1e6, 2e6]})
+    assert report.verify_totals(ok, {"status": "complete", "total_cost": 3e6 * (1 + 1e-8), "steps": 2}) == []
+    assert report.verify_totals(ok, {"status": "aborted", "total_cost": None, "steps": 2}) == []
+    assert report.verify_totals(ok, None) == ["no /grc/summary"]
 
 
 def test_passages_from_step_rows_without_a_plan():

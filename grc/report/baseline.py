@@ -4,6 +4,8 @@ The statistics compared, per controller (computed by ``grc.report.summary_table`
 
 - ``runs`` and ``complete``: how many executions were logged and how many completed
   (integers, compared exactly: fewer complete is a regression, more an improvement);
+  a check also fails on any log it could not use (``measure``: unreadable, a summary
+  that disagrees with its steps, unequal run counts), and says how many;
 - ``mean_total_cost`` and ``max_total_cost`` (mm², over the complete executions);
 - ``passage_mean_cost[<passage>]`` (mm², mean over the executions that completed it).
 
@@ -38,18 +40,20 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from grc.core.errors import BaselineError, GrcError
+from grc.core.errors import BaselineError
 
 BASELINE_FORMAT = "grc-baseline/1"
 DEFAULT_RTOL = 0.05
 DEFAULT_ATOL_MM2 = 5.0
 COST_STATS = ("mean_total_cost", "max_total_cost")
 COUNT_STATS = ("runs", "complete")
+MAX_BASELINE_BYTES = 4 << 20  # a baseline of 1,000 controllers is ~300 kB
 
 
 
@@ -61,19 +65,41 @@ def statistics(logdir: str | os.PathLike[str]) -> dict[str, Any]:
     Parameters
     ----------
     logdir : path
-        An experiment folder. A damaged log is an error here (``LogError``), not skipped.
+        An experiment folder.
 
     Raises
     ------
+    BaselineError
+        Some logs could not be used (``measure`` lists them).
     grc.report.ReportInputError
         No logs, an unreadable folder, more than one scenario (exit status 2).
     """
+    stats, problems = measure(logdir)
+    if problems:
+        raise BaselineError(f"{logdir}: {len(problems)} problem(s) in the logs, e.g. {problems[0]}")
+    return stats
+
+
+def measure(logdir: str | os.PathLike[str]) -> tuple[dict[str, Any], list[str]]:
+    """The baseline statistics, and what made them untrustworthy.
+
+    ``problems``: logs that could not be read (damaged, not regular files: skipped,
+    and counted), summaries that disagree with their steps (a ``total_cost`` of null
+    on a complete run, a total that is not the sum of the step costs, missing steps),
+    unequal run counts between controllers. A check with problems fails, whatever the
+    statistics say; ``--update`` refuses to write them.
+
+    Parameters
+    ----------
+    logdir : path
+        An experiment folder.
+    """
     from grc import report
 
-    exp = report.load(logdir, strict=True)
+    exp = report.load(logdir)
     table = report.summary_table(exp.steps, exp.runs, exp.plans, exp.order)
     passages = report.passage_cost_means(exp.steps, exp.plans)
-    return statistics_from_table(table, passages, exp.scenario_name)
+    return statistics_from_table(table, passages, exp.scenario_name), list(exp.warnings)
 
 
 def statistics_from_table(table: Any, passage_means: Any, scenario: str | None = None) -> dict[str, Any]:
@@ -122,6 +148,11 @@ def read_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
     """
     path = Path(path)
     try:
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):  # a FIFO or device would block or never end
+            raise BaselineError(f"{path}: not a regular file")
+        if info.st_size > MAX_BASELINE_BYTES:
+            raise BaselineError(f"{path}: {info.st_size} bytes; a baseline is at most {MAX_BASELINE_BYTES}")
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise BaselineError(f"{path}: no such baseline; create it with --update") from None

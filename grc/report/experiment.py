@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -84,7 +85,8 @@ class Experiment:
     ``steps``: one row per step (``grc.logs.read`` columns). ``runs``: one row per run
     (``grc.logs.summaries`` columns). ``plans`` / ``metas``: controller name -> the
     ``/grc/plan`` / ``/grc/meta`` of its first run (None if absent). ``order``:
-    controller names, the scenario's order first. ``notes``: what was skipped and why.
+    controller names, the scenario's order first. ``notes``: what was skipped and why;
+    ``warnings``: the notes that make ``grc report`` exit 1 (also in ``notes``).
     """
 
     logdir: Path
@@ -124,66 +126,148 @@ class Experiment:
 def load(logdir: str | os.PathLike[str], *, strict: bool = False) -> Experiment:
     """Read every complete run log (``run-*.mcap``) under ``logdir``.
 
+    Hostile folders: a log that does not read (damaged, not a regular file, no
+    controller name) is skipped with a *warning*; so is a run whose summary disagrees
+    with its steps (``metrics.verify_totals``: it stays in the tables, flagged);
+    controllers with unequal run counts or different run indices are flagged with a
+    warning (the paired statistics use the common run indices). Two versions of the
+    scenario (different ``scenario_sha256``) are refused: their costs are not
+    comparable, and one report has one plan and one set of passages.
+
     Parameters
     ----------
     logdir : path
         An experiment folder (or any folder holding the logs of one scenario).
     strict : bool
-        Raise ``LogError`` on a damaged log instead of skipping it with a note.
+        Raise ``LogError`` on a damaged log instead of skipping it with a warning.
 
     Raises
     ------
     ReportInputError
-        No logs, an unreadable folder, or logs of more than one scenario.
+        No logs, an unreadable folder, logs of more than one scenario or of more than
+        one version of it.
     """
     from grc import logs
 
     logdir = find_experiment(logdir)
     try:
-        files = sorted(logdir.rglob(logs.RUN_GLOB))
+        found = sorted(logdir.rglob(logs.RUN_GLOB))
     except OSError as err:
         raise ReportInputError(f"{logdir}: cannot list folder: {err.strerror or err}") from None
-    if not files:
+    if not found:
         raise ReportInputError(f"{logdir}: no run logs (<controller>/run-NNN.mcap) found; run `grc run` first")
     notes: list[str] = []
+    warnings: list[str] = []
+    files = [f for f in found if _regular(f)]
+    for f in sorted(set(found) - set(files)):
+        warnings.append(f"skipped {f}: not a regular file")
+    if strict and warnings:
+        raise LogError(warnings[0])
     partial = sorted(logdir.rglob(logs.RUN_GLOB + logs.PART_SUFFIX))
     if partial:
         notes.append(f"{len(partial)} unfinished log(s) (run-*.mcap.part, e.g. {partial[0]}) not reported; "
                      "finish them with `grc run --resume` or rebuild with `grc logs recover`")
     try:  # the fast path: one pass over the folder for steps, one for summaries
+        if len(files) != len(found):
+            raise LogError("a log is not a regular file")  # read the regular ones one by one
         steps, runs = logs.read(logdir), logs.summaries(logdir)
     except LogError:
         if strict:
             raise
-        steps, runs = _read_each(files, notes)
+        steps, runs = _read_each(files, warnings)
     unnamed = runs["controller"].isna()
     for f in runs.loc[unnamed, "file"]:
-        notes.append(f"skipped {f}: no controller name in its meta or path")
+        warnings.append(f"skipped {f}: no controller name in its meta or path")
     if unnamed.any():
         runs = runs[~unnamed].reset_index(drop=True)
         steps = steps[steps["file"].isin(set(runs["file"]))].reset_index(drop=True)
     if not len(runs):
-        raise ReportInputError(f"{logdir}: no readable run logs ({len(files)} found, none usable)")
+        raise ReportInputError(f"{logdir}: no readable run logs ({len(found)} found, none usable)"
+                               + (f": {warnings[0]}" if warnings else ""))
     if not len(steps):
         steps = _empty_steps()
-    plans: dict[str, dict[str, Any] | None] = {}
-    metas: dict[str, dict[str, Any] | None] = {}
-    for name, first in runs.sort_values("run").groupby("controller", sort=False)["file"].first().items():
-        metas[name] = logs.read_meta(first)
-        plans[name] = logs.read_plan(first)
     scenarios = sorted({str(s) for s in runs["scenario"].dropna()})
     if len(scenarios) > 1:
         dirs = sorted({str(Path(f).parent.parent) for f in runs["file"]})
         raise ReportInputError(f"{logdir}: holds logs of {len(scenarios)} scenarios ({', '.join(scenarios)}); "
                                f"report one experiment folder: {', '.join(dirs)}")
+    metas_by_file = {str(f): _meta_or_none(f) for f in runs["file"]}
+    _refuse_mixed_versions(logdir, metas_by_file)
+    plans: dict[str, dict[str, Any] | None] = {}
+    metas: dict[str, dict[str, Any] | None] = {}
+    for name, first in runs.sort_values("run").groupby("controller", sort=False)["file"].first().items():
+        metas[name] = metas_by_file.get(str(first))
+        plans[name] = logs.read_plan(first)
     order = controller_order(runs, next((m for m in metas.values() if m), None))
     for name in order:
         if plans.get(name) is None:
             notes.append(f"{name}: no /grc/plan logged: passages taken from the step rows, no planned cost")
-    return Experiment(logdir, steps, runs, plans, metas, order, notes)
+    from grc.report.metrics import verify_experiment
+
+    for file, problems in verify_experiment(steps, runs).items():
+        what = "log without its summary (truncated or damaged)" if problems == ["no /grc/summary"] else \
+            f"summary disagrees with its steps: {'; '.join(problems)}"
+        warnings.append(f"{file}: {what}")
+    warnings += run_count_problems(runs, order)
+    return Experiment(logdir, steps, runs, plans, metas, order, notes + warnings, warnings)
 
 
-def _read_each(files: Sequence[Path], notes: list[str]) -> tuple["pd.DataFrame", "pd.DataFrame"]:
+def _regular(path: Path) -> bool:
+    """Whether ``path`` is a regular file (a FIFO or device would block or never end)."""
+    try:
+        return stat.S_ISREG(path.stat().st_mode)
+    except OSError:
+        return False
+
+
+def _meta_or_none(file: Any) -> dict[str, Any] | None:
+    from grc import logs
+
+    try:
+        return logs.read_meta(file)
+    except LogError:
+        return None
+
+
+def _refuse_mixed_versions(logdir: Path, metas: Mapping[str, dict[str, Any] | None]) -> None:
+    """``ReportInputError`` if the logs carry more than one ``scenario_sha256``."""
+    by_sha: dict[str, list[str]] = {}
+    for file, meta in metas.items():
+        sha = (meta or {}).get("scenario_sha256")
+        if sha:
+            by_sha.setdefault(str(sha), []).append(file)
+    if len(by_sha) > 1:
+        parts = [f"{sha[:12]} ({len(f)} logs, e.g. {Path(f[0]).relative_to(logdir)})" for sha, f in by_sha.items()]
+        raise ReportInputError(f"{logdir}: logs of {len(by_sha)} versions of the scenario (scenario_sha256 "
+                               f"{'; '.join(parts)}); their costs are not comparable: move one version's logs "
+                               "to a folder of its own")
+
+
+def run_count_problems(runs: "pd.DataFrame", order: Sequence[str]) -> list[str]:
+    """Warnings when controllers have unequal run counts or different run indices
+    (the pairs of the paired statistics are then fewer than the runs).
+
+    Parameters
+    ----------
+    runs : DataFrame
+        Run rows (``controller``, ``run``).
+    order : sequence of str
+        Controllers, in display order.
+    """
+    counts = {c: int((runs["controller"] == c).sum()) for c in order}
+    if len(set(counts.values())) > 1:
+        listed = ", ".join(f"{c} {n}" for c, n in counts.items())
+        return [f"unequal run counts per controller ({listed}): statistics compare unequal samples; "
+                "paired ones use the common run indices"]
+    indices = {c: frozenset(runs.loc[runs["controller"] == c, "run"].dropna().astype(int)) for c in order}
+    if len(set(indices.values())) > 1:
+        common = frozenset.intersection(*indices.values()) if indices else frozenset()
+        return [f"controllers ran different run indices ({len(common)} in common of {max(counts.values())}): "
+                "paired statistics use the common ones"]
+    return []
+
+
+def _read_each(files: Sequence[Path], warnings: list[str]) -> tuple["pd.DataFrame", "pd.DataFrame"]:
     """Read logs one by one, skipping (with a note) those that do not read."""
     import pandas as pd
 
@@ -194,13 +278,14 @@ def _read_each(files: Sequence[Path], notes: list[str]) -> tuple["pd.DataFrame",
         try:
             steps, run = logs.read(f), logs.summaries(f)
         except LogError as err:
-            notes.append(f"skipped {f}: {err}")
+            warnings.append(f"skipped {f}: {err}")
             continue
         if len(steps):
             step_frames.append(steps)
         run_frames.append(run)
     if not run_frames:
-        raise ReportInputError(f"no readable run logs ({len(files)} found, all damaged): {notes[0]}")
+        raise ReportInputError(f"no readable run logs ({len(files)} found, all damaged)"
+                               + (f": {warnings[0]}" if warnings else ""))
     steps = pd.concat(step_frames, ignore_index=True) if step_frames else _empty_steps()
     return steps, pd.concat(run_frames, ignore_index=True)
 

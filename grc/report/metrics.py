@@ -464,9 +464,9 @@ def verify_experiment(steps: "pd.DataFrame", runs: "pd.DataFrame") -> dict[str, 
     empty = steps.iloc[0:0]
     out: dict[str, list[str]] = {}
     for row in runs.to_dict("records"):
-        if row.get("status") not in (ch.STATUS_COMPLETE, ch.STATUS_ABORTED):
-            continue
         summary = {k: (None if _missing(row.get(k)) else row.get(k)) for k in ("status", "total_cost", "steps")}
+        if row.get("status") not in (ch.STATUS_COMPLETE, ch.STATUS_ABORTED):
+            summary = None  # no /grc/summary in the file
         problems = verify_totals(by_file.get(row["file"], empty), summary)
         if problems:
             out[str(row["file"])] = problems
