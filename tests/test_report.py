@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -94,7 +95,7 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
             stop = (abort or {}).get(c)
             last = stop[1] if stop and stop[0] == r else N_STEPS
             path = logs.run_path(root, name, c, r)
-            with logs.RunWriter(path, start_ns=START_NS + r) as w:
+            with replan_channel(bool(replans)), logs.RunWriter(path, start_ns=START_NS + r) as w:
                 w.meta({"scenario": resolved, "scenario_sha256": (sha or {}).get(c, s.sha256), "backend": "sim",
                         "seed": r, "run": r,
                         "controller": {"name": c, "kind": kind, "lookahead": lookahead, "alpha": 0.5,
@@ -108,7 +109,7 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
                     cost = synthetic_cost(k, n, r)
                     total += cost
                     t = 0.1 * n
-                    if frames and r == 0 and n % 10 == 5:
+                    if frames and n % 10 == 5:
                         w.image(logs.encode_image(_frame_image(s, n), "png"), "png", t=t)
                     w.truth({"n": n, "penetration_mm2": cost / 2, "t": t})
                     w.poses(q, [q[0] - 1.5 * lat, q[1], 0.0], reached, t)  # as the executor does
@@ -118,12 +119,38 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
                             "planned_cost": plan["planned_cost"][n], "t": t}
                     if lateral:
                         step["lateral"] = lat
+                    if n in (replans or {}).get((c, r), ()):  # as a re-planning controller logs one
+                        w._write(REPLAN, {"n": n, "reason": "predicted cost above plan", "predicted_cost": 2.0 * cost,
+                                          "planned_cost": cost, "states": states[n:], "planning_s": 0.01},
+                                 w._ns(t))
                     w.step(step)
                 w.summary({"status": "complete" if last == N_STEPS else "aborted",
                            "reason": None if last == N_STEPS else "sim exploded", "total_cost": total,
                            "steps": last, "wall_s": 1.0, "peak_penetration": (10.0 * k + r) / 1e3, "oscillation": None,
                            **(summary_patch or {}).get((c, r), {})})
     return root / name
+
+
+REPLAN = getattr(logs.channels, "REPLAN", "/grc/replan")
+
+
+@contextlib.contextmanager
+def replan_channel(needed: bool):
+    """Register /grc/replan with the writer if this branch's channels lack it (the logs
+    stage adds it; until then a re-planning controller writes a plain dict there)."""
+    ch = logs.channels
+    if not needed or REPLAN in ch.BY_TOPIC:
+        yield
+        return
+    spec = ch.ChannelSpec(REPLAN, "grc.Replan", {"type": "object"}, "one per re-plan")
+    saved = ch.CHANNELS
+    ch.CHANNELS = saved + (spec,)
+    ch.BY_TOPIC[REPLAN] = spec
+    try:
+        yield
+    finally:
+        ch.CHANNELS = saved
+        del ch.BY_TOPIC[REPLAN]
 
 
 @pytest.fixture(scope="module")
@@ -300,10 +327,10 @@ def test_computed_lateral_matches_logged(tmp_path):
 def test_frames_matched_to_passage_states(experiment):
     exp = report.load(experiment)
     frames = report.passage_frames(exp, report.all_passages(exp))
-    image, caption = frames[("open-loop", "passage 1")]
+    image, caption, state = frames[("open-loop", "passage 1")]
     s = scenario_from_data(exp.scenario_data)
     assert image.shape == (round(s.real.height * 1e3), round(s.real.width * 1e3), 3)
-    assert caption == "run 0, state 15"
+    assert caption == "run 1, camera at state 15 (worst 10)" and state == 15  # the median run
 
 
 # ---------------------------------------------------------------- end to end
@@ -679,3 +706,39 @@ def test_sweep_file_fifo_is_refused(tmp_path):
     os.mkfifo(tmp_path / "sweep.json")
     result = CliRunner().invoke(cli(), ["report", str(tmp_path)])
     assert result.exit_code == 2 and "not a regular file" in result.stderr
+
+
+
+# ---------------------------------------------------------------- re-plans and figure 2
+def test_replans_counted_and_marked(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-one-step"], runs=2, frames=False,
+                               replans={("grc-one-step", 0): [12, 18], ("grc-one-step", 1): [15]})
+    exp = report.load(exp_dir)
+    assert len(exp.replans) == 3 and sorted(exp.replans["n"]) == [12, 15, 18]
+    assert set(exp.replans.columns) >= {"file", "n", "reason", "predicted_cost", "planned_cost", "planning_s"}
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller")
+    assert table.at["grc-one-step", "replans"] == 3 and table.at["grc-one-step", "replans_per_run"] == 1.5
+    assert table.at["open-loop", "replans"] == 0
+    assert "re-plans" in (exp_dir / "report" / "index.html").read_text()
+    fig = report.figures.incremental_cost_figure(exp, report.experiment_colors(exp))
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "re-plan, grc-one-step (3)" in labels
+    no_replans = report.load(write_experiment(tmp_path / "b", ["open-loop"], runs=1, frames=False))
+    assert "replans" not in report.summary_table(no_replans.steps, no_replans.runs, no_replans.plans)
+
+
+def test_fig2_draws_the_median_run_at_the_worst_state(experiment):
+    exp = report.load(experiment)
+    # open loop's costs rise with the run index (+0.1 x run per state): run 1 is the median of 0, 1, 2
+    assert report.median_run(exp.runs, "open-loop").endswith("run-001.mcap")
+    frames = report.passage_frames(exp, report.all_passages(exp))
+    image, caption, state = frames[("grc-zero-step", "passage 1")]
+    assert caption.startswith("run 1, camera at state 15") and state == 15  # frames at 5, 15, 25
+    fig = report.figures.passages_figure(exp, report.experiment_colors(exp), scenario_from_data(exp.scenario_data),
+                                         frames)
+    ax = fig.axes[0]
+    filled = [p for p in ax.patches if p.get_fill()]
+    assert len(filled) == 1  # the footprint at the frame's state
+    assert 5 <= len(ax.patches) <= 9  # one run, every few states: not every run at every state

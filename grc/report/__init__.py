@@ -25,7 +25,9 @@ from grc.report.experiment import (DEFAULT_ROOT, Experiment, controller_order, e
 from grc.report.metrics import (DEFINITIONS, MM_PER_M, all_passages, lateral_offset, passage_cost_means,
                                 passage_spans, path_oscillation, run_passages, state_stats)
 from grc.report import stats
-from grc.report.metrics import run_metrics, verify_experiment, verify_totals
+from grc.report import figures
+from grc.report.experiment import read_replans
+from grc.report.metrics import median_run, run_metrics, verify_experiment, verify_totals, worst_state
 from grc.report.site import FIGURES, FORMATS, ReportResult, parse_formats, write_report
 from grc.report.tables import (RUN_COLUMNS, claims_display, display_table, interval_display, markdown_table,
                                summary_table, terminal_claims, terminal_table)
@@ -36,5 +38,5 @@ __all__ = [
     "experiment_dirs", "find_experiment", "frame_states", "lateral_offset", "load", "markdown_table",
     "parse_formats", "passage_cost_means", "passage_frames", "passage_spans", "path_oscillation",
     "run_metrics", "run_passages", "state_stats", "stats", "summary_table", "terminal_claims", "terminal_table",
-    "verify_experiment", "verify_totals", "write_report", "claims_display", "interval_display",
+    "verify_experiment", "verify_totals", "write_report", "figures", "median_run", "worst_state", "read_replans", "claims_display", "interval_display",
 ]

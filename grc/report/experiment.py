@@ -26,6 +26,8 @@ if TYPE_CHECKING:
     import pandas as pd
 
 DEFAULT_ROOT = Path("logs")
+#: The re-plan channel (``grc.logs.channels.REPLAN`` once the logs stage defines it).
+REPLAN = getattr(ch, "REPLAN", "/grc/replan")
 
 
 # ---------------------------------------------------------------- finding the experiment
@@ -87,6 +89,8 @@ class Experiment:
     ``/grc/plan`` / ``/grc/meta`` of its first run (None if absent). ``order``:
     controller names, the scenario's order first. ``notes``: what was skipped and why;
     ``warnings``: the notes that make ``grc report`` exit 1 (also in ``notes``).
+    ``replans``: the ``/grc/replan`` messages (``read_replans``); ``runs`` has their
+    count per run in column ``replans``.
     """
 
     logdir: Path
@@ -97,6 +101,7 @@ class Experiment:
     order: list[str]
     notes: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    replans: "pd.DataFrame | None" = None
 
     @property
     def scenario_name(self) -> str | None:
@@ -209,7 +214,9 @@ def load(logdir: str | os.PathLike[str], *, strict: bool = False) -> Experiment:
             f"summary disagrees with its steps: {'; '.join(problems)}"
         warnings.append(f"{file}: {what}")
     warnings += run_count_problems(runs, order)
-    return Experiment(logdir, steps, runs, plans, metas, order, notes + warnings, warnings)
+    replans = read_replans([str(f) for f in runs["file"]])
+    runs = runs.assign(replans=runs["file"].astype(str).map(replans["file"].value_counts()).fillna(0).astype(int))
+    return Experiment(logdir, steps, runs, plans, metas, order, notes + warnings, warnings, replans)
 
 
 def _regular(path: Path) -> bool:
@@ -369,10 +376,11 @@ def _decode_image(data: bytes) -> np.ndarray:
         return np.asarray(im.convert("RGB"))
 
 
-def passage_frames(exp: Experiment, passages: Sequence[tuple[str, int, int]], notes: list[str] | None = None
-                   ) -> dict[tuple[str, str], tuple[np.ndarray, str]]:
-    """A camera frame per (controller, passage): from the lowest-numbered run that logged
-    one during the passage, the frame nearest the passage's middle state.
+def passage_frames(exp: Experiment, passages: Sequence[tuple[str, int, int]], notes: list[str] | None = None,
+                   chosen: Mapping[str, str] | None = None) -> dict[tuple[str, str], tuple[np.ndarray, str, int]]:
+    """A camera frame per (controller, passage), for figure 2: from the controller's
+    representative run (``chosen``, default ``metrics.median_run``), the logged frame
+    nearest to the run's worst state in the passage (its largest incremental cost).
 
     Frames are matched to states by time (``frame_states``).
 
@@ -382,43 +390,68 @@ def passage_frames(exp: Experiment, passages: Sequence[tuple[str, int, int]], no
     passages : sequence of (name, first, last)
     notes : list of str, optional
         Where to say which frames could not be decoded.
+    chosen : mapping of controller -> log file, optional
+        The run to take frames from.
 
     Returns
     -------
     dict
-        ``(controller, passage) -> (RGB image array, caption)``.
+        ``(controller, passage) -> (RGB image array, caption, state n of the frame)``.
     """
     from grc import logs
+    from grc.report.metrics import median_run, worst_state
 
-    out: dict[tuple[str, str], tuple[np.ndarray, str]] = {}
+    out: dict[tuple[str, str], tuple[np.ndarray, str, int]] = {}
     for name in exp.order:
-        for file in exp.files(name):
-            if all((name, p[0]) in out for p in passages):
-                break
+        file = (chosen or {}).get(name) or median_run(exp.runs, name)
+        if file is None:
+            continue
+        try:
+            frames = logs.read_topic(file, ch.CAMERA)
+        except LogError:
+            continue
+        rows = exp.steps[exp.steps["file"] == file]
+        state = frame_states(file, frames, rows)
+        if state is None:
+            continue
+        run = rows["run"].iloc[0]
+        for pname, first, last in passages:
+            inside = np.flatnonzero((state >= first) & (state <= last))
+            if not len(inside):
+                continue
+            worst = worst_state(rows, first, last)
+            target = worst if worst is not None else (first + last) / 2
+            k = inside[np.abs(state[inside] - target).argmin()]
             try:
-                frames = logs.read_topic(file, ch.CAMERA)
-            except LogError:
+                image = _decode_image(logs.image_bytes(frames[k]))
+            except (OSError, ValueError, KeyError, TypeError) as err:  # a bad frame is skipped, not fatal
+                if notes is not None:
+                    notes.append(f"{file}: camera frame {k} not decodable ({err}); skipped")
                 continue
-            if not frames:
-                continue
-            rows = exp.steps[exp.steps["file"] == file]
-            state = frame_states(file, frames, rows)
-            if state is None:
-                continue
-            run = rows["run"].iloc[0]
-            for pname, first, last in passages:
-                if (name, pname) in out:
-                    continue
-                inside = np.flatnonzero((state >= first) & (state <= last))
-                if not len(inside):
-                    continue
-                k = inside[np.abs(state[inside] - (first + last) / 2).argmin()]
-                try:
-                    image = _decode_image(logs.image_bytes(frames[k]))
-                except (OSError, ValueError, KeyError, TypeError) as err:  # a bad frame is skipped, not fatal
-                    if notes is not None:
-                        notes.append(f"{file}: camera frame {k} not decodable ({err}); skipped")
-                    continue
-                out[(name, pname)] = (image, f"run {run}, state {state[k]}")
+            caption = f"run {run}, camera at state {state[k]}" + (f" (worst {worst})" if worst != state[k] else "")
+            out[(name, pname)] = (image, caption, int(state[k]))
     return out
 
+
+def read_replans(files: Sequence[str]) -> "pd.DataFrame":
+    """Every ``/grc/replan`` message of the logs, one row each (``file`` + its fields:
+    ``n``, ``reason``, ``predicted_cost``, ``planned_cost``, ``states``, ``planning_s``).
+
+    Parameters
+    ----------
+    files : sequence of str
+        Log files (a log that does not read contributes nothing).
+    """
+    import pandas as pd
+
+    from grc import logs
+
+    rows = []
+    for file in files:
+        try:
+            messages = logs.read_topic(file, REPLAN)
+        except LogError:
+            continue
+        rows += [{"file": str(file), **{k: v for k, v in m.items() if k != "file"}} for m in messages]
+    cols = ["file", "n", "reason", "predicted_cost", "planned_cost", "planning_s"]
+    return pd.DataFrame(rows, columns=list(dict.fromkeys(cols + [k for r in rows for k in r])))

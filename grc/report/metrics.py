@@ -478,3 +478,50 @@ def _missing(value: Any) -> bool:
         return value is None or bool(value != value)
     except (TypeError, ValueError):
         return False
+
+
+def median_run(runs: "pd.DataFrame", controller: str) -> str | None:
+    """The log of a controller's representative run: the complete run with the median
+    total cost (the lower middle for an even count; ties to the lowest run index);
+    None without a complete run.
+
+    Parameters
+    ----------
+    runs : DataFrame
+        Run rows (``controller``, ``status``, ``total_cost``, ``run``, ``file``).
+    controller : str
+
+    >>> import pandas as pd
+    >>> runs = pd.DataFrame({"controller": "c", "status": "complete", "total_cost": [5.0, 1.0, 9.0, 3.0],
+    ...                      "run": [0, 1, 2, 3], "file": ["a", "b", "c", "d"]})
+    >>> median_run(runs, "c")
+    'd'
+    """
+    import pandas as pd
+
+    mine = runs[(runs["controller"] == controller) & (runs["status"] == ch.STATUS_COMPLETE)].copy()
+    mine["_cost"] = pd.to_numeric(mine["total_cost"], errors="coerce")
+    mine = mine.dropna(subset=["_cost"]).sort_values(["_cost", "run"], kind="stable")
+    if not len(mine):
+        return None
+    return str(mine["file"].iloc[(len(mine) - 1) // 2])
+
+
+def worst_state(rows: "pd.DataFrame", first: int, last: int) -> int | None:
+    """The state ``n`` in ``first..last`` with the largest incremental cost (the first
+    such), or None if the run has no step there.
+
+    Parameters
+    ----------
+    rows : DataFrame
+        One run's step rows (``n``, ``cost``).
+    first, last : int
+        The passage's states, inclusive.
+    """
+    import pandas as pd
+
+    inside = rows[(rows["n"] >= first) & (rows["n"] <= last)]
+    cost = pd.to_numeric(inside["cost"], errors="coerce")
+    if not len(inside) or not cost.notna().any():
+        return None
+    return int(inside["n"].loc[cost.idxmax()])

@@ -28,11 +28,12 @@ FORMATS = ("png", "svg", "pdf")
 # ---------------------------------------------------------------- the report
 FIGURES = (
     ("fig3a_incremental_cost", "Fig. 3a — incremental cost at each state (mean over executions, min–max shaded; "
-                               "grey bands: high-cost passages; dashed: the planner's predicted cost)."),
+                               "grey bands: high-cost passages; dashed: the planner's predicted cost; triangles: re-plans)."),
     ("fig3b_cumulative_cost", "Fig. 3b — cumulative cost (mean over executions, min–max shaded; "
                               "× marks where an aborted run stopped; dashed: planned)."),
-    ("fig2_passages", "Fig. 2 in spirit — the executed footprints of every run in each passage, over the real "
-                      "environment (deformed foam from a logged camera frame where there is one)."),
+    ("fig2_passages", "Fig. 2 — per passage and controller, one representative execution (the median-cost run): "
+                      "its footprint every few states over the camera frame at the passage's worst state "
+                      "(filled: the footprint at the frame's state; dashed outline: the undeformed foam)."),
     ("corrections", "Lateral offset from the planned path per state, one line per execution: "
                     "zero-step oscillation shows as a zig-zag."),
 )
@@ -133,7 +134,7 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
         notes.append("no camera frames logged: figure 2 drawn without deformed foam")
     else:
         missing = [f"{c} / {p}" for c in exp.order for p, _, _ in (passages or [("whole path", 0, 0)])
-                   if (c, p) not in frames]
+                   if (c, p) not in frames]  # e.g. camera-every too sparse for a short passage
         if missing:
             notes.append(f"no camera frame in {', '.join(missing)}: those panels drawn without deformed foam")
         if scenario is None:

@@ -50,7 +50,8 @@ def summary_table(steps: "pd.DataFrame | None", runs: "pd.DataFrame",
         min_cost_mm2, max_cost_mm2, ratio_open_loop``, then ``cost_mm2[<passage>]`` per
         passage, ``peak_penetration_mean_mm, peak_penetration_max_mm``,
         ``oscillation_mm[<passage>]`` per passage, ``oscillation_mm[path]``,
-        ``commanded_oscillation_mm[<passage>]`` per passage.
+        ``commanded_oscillation_mm[<passage>]`` per passage; ``replans`` (total) and
+        ``replans_per_run`` when ``runs`` has a ``replans`` column with any re-plan.
     """
     import pandas as pd
 
@@ -67,6 +68,8 @@ def summary_table(steps: "pd.DataFrame | None", runs: "pd.DataFrame",
     commanded = commanded[commanded["completed"].astype(bool)] if len(commanded) else commanded
     peak_steps = (pd.to_numeric(steps["truth_peak_penetration_m"], errors="coerce").groupby(steps["file"]).max()
                   if "truth_peak_penetration_m" in steps and len(steps) else pd.Series(dtype=float))
+    # re-planning controllers log /grc/replan; count them only where some run did
+    replanned = "replans" in runs and bool(pd.to_numeric(runs["replans"], errors="coerce").fillna(0).sum())
     rows = []
     for name in order:
         mine = runs[runs["controller"] == name]
@@ -97,6 +100,10 @@ def summary_table(steps: "pd.DataFrame | None", runs: "pd.DataFrame",
         for p in names:
             row[f"commanded_oscillation_mm[{p}]"] = (_mean(asked.loc[asked["passage"] == p, "oscillation_mm"])
                                                      if len(asked) else np.nan)
+        if replanned:
+            counts = pd.to_numeric(mine["replans"], errors="coerce").fillna(0)
+            row["replans"] = int(counts.sum())
+            row["replans_per_run"] = float(counts.mean())
         rows.append(row)
     table = pd.DataFrame(rows)
     if not len(table):
@@ -121,6 +128,7 @@ _HEADERS = {
     "min_cost_mm2": "min cost (mm²)", "max_cost_mm2": "max cost (mm²)", "ratio_open_loop": "ratio to open loop",
     "peak_penetration_mean_mm": "peak penetration mean (mm)",
     "peak_penetration_max_mm": "peak penetration max (mm)",
+    "replans": "re-plans", "replans_per_run": "re-plans per run",
 }
 
 
@@ -143,7 +151,7 @@ def display_table(table: "pd.DataFrame") -> "pd.DataFrame":
             fmt = "{:.1f}"
         elif col == "ratio_open_loop":
             fmt = "{:.3f}"
-        elif unit.endswith("_mm"):
+        elif unit.endswith("_mm") or col == "replans_per_run":
             fmt = "{:.2f}"
         else:
             fmt = None
@@ -218,7 +226,7 @@ def terminal_table(table: "pd.DataFrame", columns: Sequence[str] | None = None) 
     ol             2        0           1234.6          1200.0          1269.1               1.000
     """
     if columns is None:
-        columns = list(RUN_COLUMNS) + [c for c in table.columns if c.startswith("cost_mm2[")]
+        columns = list(RUN_COLUMNS) + [c for c in table.columns if c.startswith("cost_mm2[")] + ["replans"]
     return terminal_rows(display_table(table[[c for c in columns if c in table.columns]]))
 
 
