@@ -742,3 +742,41 @@ def test_fig2_draws_the_median_run_at_the_worst_state(experiment):
     filled = [p for p in ax.patches if p.get_fill()]
     assert len(filled) == 1  # the footprint at the frame's state
     assert 5 <= len(ax.patches) <= 9  # one run, every few states: not every run at every state
+
+
+# ---------------------------------------------------------------- invariants
+from hypothesis import given, settings as hsettings, strategies as st  # noqa: E402
+
+_costs = st.lists(st.floats(0.0, 1e5, allow_nan=False), min_size=1, max_size=30)
+
+
+@given(_costs)
+@hsettings(max_examples=60, deadline=None)
+def test_verify_totals_accepts_consistent_and_flags_wrong_totals(costs):
+    steps = pd.DataFrame({"n": np.arange(1, len(costs) + 1), "cost": costs})
+    total = float(np.sum(costs))
+    assert report.verify_totals(steps, {"status": "complete", "total_cost": total, "steps": len(costs)}) == []
+    wrong = total * 1.01 + 1.0
+    problems = report.verify_totals(steps, {"status": "complete", "total_cost": wrong, "steps": len(costs)})
+    assert len(problems) == 1 and "!= sum of step costs" in problems[0]
+
+
+@given(st.lists(st.tuples(st.floats(1.0, 1e4), st.floats(1.0, 1e4)), min_size=2, max_size=12),
+       st.floats(1e-3, 1e3))
+@hsettings(max_examples=40, deadline=None)
+def test_paired_ratio_is_scale_free_and_bounded(pairs_, scale):
+    fast = stats.Bootstrap(resamples=400)
+    a, b = zip(*pairs_)
+    m = metrics_frame({"z": list(a), "ol": list(b)})
+    scaled = metrics_frame({"z": [v * scale for v in a], "ol": [v * scale for v in b]})
+    iv, sv = (stats.ratio_interval(x, "total_cost", "z", "ol", fast) for x in (m, scaled))
+    np.testing.assert_allclose([iv.estimate, iv.low, iv.high], [sv.estimate, sv.low, sv.high], rtol=1e-9)
+    ratios = np.array(a) / np.array(b)
+    assert ratios.min() - 1e-9 <= iv.low <= iv.high <= ratios.max() + 1e-9  # a ratio of means lies between
+
+
+@given(st.lists(st.floats(-1e4, 1e4), min_size=2, max_size=20))
+@hsettings(max_examples=40, deadline=None)
+def test_mean_interval_lies_within_the_data(values):
+    iv = stats.mean_interval(values, stats.Bootstrap(resamples=300))
+    assert min(values) - 1e-6 <= iv.low <= iv.high <= max(values) + 1e-6

@@ -74,6 +74,18 @@ DEFINITIONS = {
     "peak penetration": "the deepest point of the footprint inside the undeformed foam (reference frame), "
                         "from the run summary's peak_penetration (logged in m, shown in mm), else the sim's "
                         "truth_peak_penetration_m; mean and max over all executions.",
+    "95% interval": "percentile bootstrap: the run indices resampled with replacement 10,000 times (numpy "
+                    "Generator, seed 0), the statistic recomputed on each resample, its 2.5 and 97.5 percentiles. "
+                    "Runs with the same index share their seed across controllers, so comparisons are paired: "
+                    "a ratio to open loop is the ratio of the resampled means over the runs both completed.",
+    "claim verdict": "a part holds if its 95% interval lies entirely on the claimed side of the null value "
+                     "(1 for ratios, 0 for differences), does not hold if entirely on the other side, and is "
+                     "inconclusive otherwise (or without 2 pairs or the controller it needs). A claim holds if "
+                     "all its parts hold, does not hold if any part does not hold, else is inconclusive. "
+                     "Controllers are found by kind and lookahead, not by name.",
+    "representative run": "figure 2 draws, per controller, its complete run with the median total cost (the "
+                          "lower middle for an even count), over its camera frame nearest to the state with the "
+                          "largest incremental cost in the passage.",
 }
 
 

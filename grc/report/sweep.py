@@ -263,7 +263,8 @@ def ratio_figure(table: "pd.DataFrame", key: str, others: Sequence[str], colors:
     combos = list(dict.fromkeys(tuple(r) for r in table[list(others)].astype(str).itertuples(index=False))) \
         if others else [()]
     n = len(combos)
-    fig, axes = plt.subplots(1, n, figsize=(0.8 + 3.6 * n, 3.4), squeeze=False, sharey=True, layout="constrained")
+    fig, axes = plt.subplots(1, n, figsize=(max(5.5, 0.8 + 3.6 * n), 3.6), squeeze=False, sharey=True,
+                             layout="constrained")
     rows = table[table["kind"] != "open_loop"]
     x_all, labels, numeric = _axis(table[key].tolist())
     for ax, combo in zip(axes[0], combos):
@@ -288,7 +289,8 @@ def ratio_figure(table: "pd.DataFrame", key: str, others: Sequence[str], colors:
         ax.grid(alpha=0.25, lw=0.5)
     axes[0, 0].set_ylabel("mean total cost / open loop\n(paired, 95% bootstrap band)", fontsize=8)
     handles, names = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, names, loc="outside lower center", ncol=min(5, len(names)), fontsize=7, frameon=False)
+    fig.legend(handles, names, loc="outside lower center", ncol=min(len(names), 3 if n == 1 else 5), fontsize=7,
+               frameon=False)
     return fig
 
 
