@@ -209,3 +209,9 @@ def test_huge_baseline_is_refused(reference, tmp_path):
         f.truncate(check.MAX_BASELINE_BYTES + 1)
     result = run_check(reference[0], big)
     assert result.exit_code == 2 and "at most" in result.stderr
+
+
+def test_mixed_scenario_versions_refused_by_check(logs_root, reference):
+    exp_dir = write_experiment(logs_root / "mixed", runs=2, frames=False, sha={"grc-one-step": "0" * 64})
+    result = run_check(exp_dir, reference[1])
+    assert result.exit_code == 2 and "2 versions of the scenario" in result.stderr

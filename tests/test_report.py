@@ -780,3 +780,14 @@ def test_paired_ratio_is_scale_free_and_bounded(pairs_, scale):
 def test_mean_interval_lies_within_the_data(values):
     iv = stats.mean_interval(values, stats.Bootstrap(resamples=300))
     assert min(values) - 1e-6 <= iv.low <= iv.high <= max(values) + 1e-6
+
+
+def test_report_reads_logs_only_through_grc_logs():
+    """No module of grc.report imports mcap (or opens logs another way than grc.logs)."""
+    import ast
+
+    for path in Path(report.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not {m for m in names if m.split(".")[0] in ("mcap", "zstandard", "struct")}, path.name
