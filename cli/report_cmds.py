@@ -30,19 +30,44 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
 def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> None:
     """Write the paper's figures and a summary table for the logs in LOGDIR.
 
-    LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper);
+    LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper)
+    or a sweep folder (holding sweep.json, from grc sweep: then the sweep report);
     without it, the newest one under logs/. Writes fig3a/fig3b (incremental and
     cumulative cost), fig2 (executed footprints per passage), the corrections figure,
-    summary.csv, summary.md and index.html.
+    the summary, claims and intervals tables (.csv, .md) and index.html, and prints
+    the run table and the claims. Exit 1 (report still written) if logs were skipped as
+    unreadable, a summary disagrees with its steps, or controllers have unequal runs.
     """
     from grc import report as grc_report
+    from grc.report import sweep as grc_sweep
 
+    if grc_sweep.is_sweep(logdir):
+        swept = grc_sweep.write_sweep_report(logdir, out, formats)
+        click.echo(grc_sweep.terminal_sweep(swept.table, grc_sweep.read_sweep(logdir).keys))
+        click.echo(f"sweep report: {len(swept.files)} files -> {swept.index}", err=True)
+        _warn_exit(swept.warnings)
+        return
     exp = grc_report.load(logdir)
     result = grc_report.write_report(exp, out, formats)
     for note in result.notes:
-        click.echo(f"note: {note}", err=True)
-    click.echo(grc_report.markdown_table(grc_report.display_table(result.table)))
+        if note not in result.warnings:
+            click.echo(f"note: {note}", err=True)
+    click.echo(grc_report.terminal_table(result.table))
+    if result.claims is not None:
+        click.echo("")
+        click.echo(grc_report.terminal_claims(result.claims))
     click.echo(f"report: {len(result.files)} files -> {result.index}", err=True)
+    _warn_exit(result.warnings)
+
+
+def _warn_exit(warnings: list[str]) -> None:
+    """Print the report's warnings and exit 1 if there are any (the report is written)."""
+    if not warnings:
+        return
+    for warning in warnings:
+        click.echo(f"warning: {warning}", err=True)
+    click.echo(f"report: {len(warnings)} warning(s); the report covers the rest", err=True)
+    click.get_current_context().exit(1)
 
 
 @click.command()
@@ -67,17 +92,33 @@ def check(logdir: Path, baseline_file: Path, rtol: float | None, atol: float | N
     atol = grc_check.DEFAULT_ATOL_MM2 if atol is None else atol
     if not update:
         baseline = grc_check.read_baseline(baseline_file)  # before reading logs: a missing file is quick to say
-    current = grc_check.statistics(logdir)
+    current, problems = grc_check.measure(logdir)
     if update:
+        if problems:
+            _problems(logdir, current, problems, "; baseline not written")
+            click.get_current_context().exit(1)
         grc_check.write_baseline(baseline_file, current)
         click.echo(f"baseline written: {baseline_file} ({len(current['controllers'])} controllers)")
         return
     comparison = grc_check.compare(current, baseline, rtol, atol)
     tolerance = f"rtol {rtol:g}, atol {atol:g} mm^2"
-    if comparison.ok:
+    if comparison.ok and not problems:
         click.echo(f"check: ok, {comparison.checked} statistics within tolerance ({tolerance}) of {baseline_file}")
         return
-    click.echo(grc_check.format_changes(comparison))
-    click.echo(f"check: {len(comparison.changes)} of {comparison.checked} statistics moved beyond tolerance "
-               f"({tolerance}) from {baseline_file}; if intended, rerun with --update")
+    if not comparison.ok:
+        click.echo(grc_check.format_changes(comparison))
+        click.echo(f"check: {len(comparison.changes)} of {comparison.checked} statistics moved beyond tolerance "
+                   f"({tolerance}) from {baseline_file}; if intended, rerun with --update")
+    if problems:
+        _problems(logdir, current, problems, "")
     click.get_current_context().exit(1)
+
+
+def _problems(logdir: Path, current: dict, problems: list[str], suffix: str) -> None:
+    """Say what the check could not trust: each problem, then a count of unread logs."""
+    for problem in problems:
+        click.echo(f"check: problem: {problem}", err=True)
+    unread = sum(p.startswith("skipped ") for p in problems)
+    read = sum(int(c.get("runs") or 0) for c in current["controllers"].values())
+    click.echo(f"check: failed: {len(problems)} problem(s) in {logdir}: {unread} of {unread + read} log(s) could "
+               f"not be read, {len(problems) - unread} other problem(s) listed above{suffix}")

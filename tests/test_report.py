@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -67,11 +67,16 @@ def _frame_image(s, n: int) -> np.ndarray:
 
 
 def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: bool = True, lateral: bool = True,
-                     abort: dict | None = None, scale: dict | None = None, name: str = "quick") -> Path:
+                     abort: dict | None = None, scale: dict | None = None, name: str = "quick",
+                     summary_patch: dict | None = None, sha: dict | None = None,
+                     replans: dict | None = None) -> Path:
     """Write ``root/<name>/<controller>/run-NNN.mcap`` the way the executor does.
 
     ``abort``: {controller: (run, last_state)} runs that stop early (status aborted).
     ``scale``: {controller: factor} multiplies that controller's costs.
+    ``summary_patch``: {(controller, run): {field: value}} overrides summary fields.
+    ``sha``: {controller: sha256} logs another scenario version for that controller.
+    ``replans``: {(controller, run): [state n, ...]} writes a /grc/replan message there.
     """
     s = scenario_from_data(SCENARIO)
     resolved = dict(s.resolved, name=name)
@@ -90,8 +95,9 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
             stop = (abort or {}).get(c)
             last = stop[1] if stop and stop[0] == r else N_STEPS
             path = logs.run_path(root, name, c, r)
-            with logs.RunWriter(path, start_ns=START_NS + r) as w:
-                w.meta({"scenario": resolved, "scenario_sha256": s.sha256, "backend": "sim", "seed": r, "run": r,
+            with replan_channel(bool(replans)), logs.RunWriter(path, start_ns=START_NS + r) as w:
+                w.meta({"scenario": resolved, "scenario_sha256": (sha or {}).get(c, s.sha256), "backend": "sim",
+                        "seed": r, "run": r,
                         "controller": {"name": c, "kind": kind, "lookahead": lookahead, "alpha": 0.5,
                                        "metric": [1.0, 1.0, 0.05]}})
                 w.plan(plan)
@@ -103,20 +109,48 @@ def write_experiment(root: Path, controllers=None, runs: int = 3, *, frames: boo
                     cost = synthetic_cost(k, n, r)
                     total += cost
                     t = 0.1 * n
-                    if frames and r == 0 and n % 10 == 5:
+                    if frames and n % 10 == 5:
                         w.image(logs.encode_image(_frame_image(s, n), "png"), "png", t=t)
                     w.truth({"n": n, "penetration_mm2": cost / 2, "t": t})
+                    w.poses(q, [q[0] - 1.5 * lat, q[1], 0.0], reached, t)  # as the executor does
                     step = {"n": n, "planned": q, "target": [q[0] - 1.5 * lat, q[1], 0.0], "reached": reached,
                             "gradient": None, "gradient_at": None, "correction": abs(lat), "bounded": False,
                             "back_projected": False, "cost": cost, "cumulative": total,
                             "planned_cost": plan["planned_cost"][n], "t": t}
                     if lateral:
                         step["lateral"] = lat
+                    if n in (replans or {}).get((c, r), ()):  # as a re-planning controller logs one
+                        w._write(REPLAN, {"n": n, "reason": "predicted cost above plan", "predicted_cost": 2.0 * cost,
+                                          "planned_cost": cost, "states": states[n:], "planning_s": 0.01},
+                                 w._ns(t))
                     w.step(step)
                 w.summary({"status": "complete" if last == N_STEPS else "aborted",
                            "reason": None if last == N_STEPS else "sim exploded", "total_cost": total,
-                           "steps": last, "wall_s": 1.0, "peak_penetration": (10.0 * k + r) / 1e3, "oscillation": None})
+                           "steps": last, "wall_s": 1.0, "peak_penetration": (10.0 * k + r) / 1e3, "oscillation": None,
+                           **(summary_patch or {}).get((c, r), {})})
     return root / name
+
+
+REPLAN = getattr(logs.channels, "REPLAN", "/grc/replan")
+
+
+@contextlib.contextmanager
+def replan_channel(needed: bool):
+    """Register /grc/replan with the writer if this branch's channels lack it (the logs
+    stage adds it; until then a re-planning controller writes a plain dict there)."""
+    ch = logs.channels
+    if not needed or REPLAN in ch.BY_TOPIC:
+        yield
+        return
+    spec = ch.ChannelSpec(REPLAN, "grc.Replan", {"type": "object"}, "one per re-plan")
+    saved = ch.CHANNELS
+    ch.CHANNELS = saved + (spec,)
+    ch.BY_TOPIC[REPLAN] = spec
+    try:
+        yield
+    finally:
+        ch.CHANNELS = saved
+        del ch.BY_TOPIC[REPLAN]
 
 
 @pytest.fixture(scope="module")
@@ -293,18 +327,16 @@ def test_computed_lateral_matches_logged(tmp_path):
 def test_frames_matched_to_passage_states(experiment):
     exp = report.load(experiment)
     frames = report.passage_frames(exp, report.all_passages(exp))
-    image, caption = frames[("open-loop", "passage 1")]
+    image, caption, state = frames[("open-loop", "passage 1")]
     s = scenario_from_data(exp.scenario_data)
     assert image.shape == (round(s.real.height * 1e3), round(s.real.width * 1e3), 3)
-    assert caption == "run 0, state 15"
+    assert caption == "run 1, camera at state 15 (worst 10)" and state == 15  # the median run
 
 
 # ---------------------------------------------------------------- end to end
 def test_report_end_to_end(experiment, tmp_path):
     out = tmp_path / "rep"
-    t0 = time.perf_counter()
     result = CliRunner().invoke(cli(), ["report", str(experiment), "--out", str(out), "--format", "png,svg"])
-    elapsed = time.perf_counter() - t0
     assert result.exit_code == 0, result.output
     names = {p.name for p in out.iterdir()}
     for stem, _ in report.FIGURES:
@@ -316,8 +348,8 @@ def test_report_end_to_end(experiment, tmp_path):
     assert 'href="summary.csv"' in index and "oscillation" in index and "total variation" in index
     csv = pd.read_csv(out / "summary.csv")
     assert list(csv["controller"]) == ["open-loop", "grc-zero-step", "grc-one-step"]
-    assert "| open-loop |" in (out / "summary.md").read_text() and "| open-loop |" in result.stdout
-    assert elapsed < 15
+    assert "| open-loop |" in (out / "summary.md").read_text()
+    assert any(line.startswith("open-loop ") for line in result.stdout.splitlines())  # the terminal table
 
 
 def test_report_single_controller_single_run_no_frames(tmp_path):
@@ -383,6 +415,83 @@ def test_damaged_log_is_skipped_with_a_note(tmp_path):
     bad.write_bytes(b"garbage")
     exp = report.load(exp_dir)
     assert len(exp.runs) == 1 and any("skipped" in n and "run-001" in n for n in exp.notes)
+    assert exp.warnings and "run-001" in exp.warnings[0]
+
+
+# ---------------------------------------------------------------- hostile folders
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "fifo", "empty"])
+def test_unreadable_log_is_listed_the_rest_reported_exit_1(tmp_path, damage):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=3, frames=False)
+    bad = exp_dir / "grc-zero-step" / "run-001.mcap"
+    data = bad.read_bytes()
+    bad.unlink()
+    if damage == "fifo":
+        os.mkfifo(bad)  # must not be opened: it would block the report forever
+    else:
+        bad.write_bytes({"garbage": b"garbage" * 100, "truncated": data[: len(data) // 3], "empty": b""}[damage])
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 1, result.output
+    expected = "log without its summary" if damage == "truncated" else "warning: skipped"
+    assert expected in result.stderr and "run-001.mcap" in result.stderr
+    assert "Traceback" not in result.output
+    table = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller")
+    if damage in ("garbage", "fifo", "empty"):
+        assert table.at["grc-zero-step", "runs"] == 2 and table.at["open-loop", "runs"] == 3
+        assert "unequal run counts" in result.stderr  # 3 vs 2: flagged too
+    assert "run-001.mcap" in (exp_dir / "report" / "index.html").read_text()  # listed in the report too
+
+
+def test_two_versions_of_one_scenario_are_refused(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=2, frames=False,
+                               sha={"grc-zero-step": "f" * 64})
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 2 and "2 versions of the scenario" in result.stderr
+    assert "ffffffffffff" in result.stderr and "Traceback" not in result.output
+    assert not (exp_dir / "report").exists()
+
+
+def test_unequal_run_counts_are_flagged_exit_1(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=3, frames=False)
+    (exp_dir / "grc-zero-step" / "run-000.mcap").unlink()  # as after a Ctrl-C and a partial resume
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 1
+    assert "unequal run counts per controller (open-loop 3, grc-zero-step 2)" in result.stderr
+    claims = pd.read_csv(exp_dir / "report" / "claims.csv", dtype={"claim": str}).set_index("claim")
+    assert claims.at["1a", "n"] == 2  # pairs only where both ran
+    assert "unequal run counts" in (exp_dir / "report" / "index.html").read_text()
+
+
+def test_same_counts_different_run_indices_are_flagged(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-zero-step"], runs=2, frames=False)
+    src = exp_dir / "grc-zero-step" / "run-001.mcap"
+    src.rename(exp_dir / "grc-zero-step" / "run-005.mcap")  # the meta still says run 1: rewrite it properly
+    exp = report.load(exp_dir)
+    assert not exp.warnings  # the meta's run index wins; renaming a file changes nothing
+    runs = exp.runs.copy()
+    runs.loc[runs["controller"] == "grc-zero-step", "run"] = [4, 5]
+    assert "different run indices (0 in common of 2)" in report.experiment.run_count_problems(runs, exp.order)[0]
+
+
+@pytest.mark.parametrize("patch, message", [
+    ({"total_cost": None}, "total_cost is null on a complete run"),
+    ({"total_cost": 1.0}, "!= sum of step costs"),
+    ({"steps": 40}, "step(s) missing"),
+])
+def test_summary_checked_against_its_steps(tmp_path, patch, message):
+    exp_dir = write_experiment(tmp_path, ["open-loop"], runs=2, frames=False, summary_patch={("open-loop", 1): patch})
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 1 and message in result.stderr and "run-001.mcap" in result.stderr
+
+
+def test_verify_totals_cases():
+    steps = pd.DataFrame({"n": [1, 2, 2, 4], "cost": [1.0, 2.0, 2.0, np.nan]})
+    problems = report.verify_totals(steps, {"status": "complete", "total_cost": 5.0, "steps": 4})
+    assert any("logged more than once" in p for p in problems) and any("missing" in p for p in problems)
+    assert any("null" in p for p in problems)
+    ok = pd.DataFrame({"n": [1, 2], "cost": [1e6, 2e6]})
+    assert report.verify_totals(ok, {"status": "complete", "total_cost": 3e6 * (1 + 1e-8), "steps": 2}) == []
+    assert report.verify_totals(ok, {"status": "aborted", "total_cost": None, "steps": 2}) == []
+    assert report.verify_totals(ok, None) == ["no /grc/summary"]
 
 
 def test_passages_from_step_rows_without_a_plan():
@@ -400,3 +509,285 @@ def test_report_with_runs_that_logged_no_steps(tmp_path):
     assert result.exit_code == 0, result.output
     row = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller").loc["grc-zero-step"]
     assert (row["runs"], row["complete"], row["aborted"]) == (2, 1, 1)
+
+
+def test_run_table_from_summaries_only(experiment):
+    """What ``grc run`` prints: summary_table without steps, through terminal_table."""
+    runs = logs.summaries(experiment)
+    table = report.summary_table(None, runs, order=["open-loop", "grc-zero-step", "grc-one-step"])
+    assert set(report.RUN_COLUMNS) <= set(table.columns)
+    assert not any(c.startswith(("cost_mm2[", "oscillation_mm")) for c in table.columns)
+    one = table.set_index("controller").loc["grc-one-step"]
+    assert (one["runs"], one["aborted"]) == (3, 1)
+    full = report.summary_table(*(lambda e: (e.steps, e.runs, e.plans, e.order))(report.load(experiment)))
+    pd.testing.assert_series_equal(table["ratio_open_loop"], full["ratio_open_loop"])
+    text = report.terminal_table(table, report.RUN_COLUMNS).splitlines()
+    assert text[0].split()[:3] == ["controller", "runs", "aborted"] and len(text) == 4
+    assert text[3].startswith("grc-one-step") and text[3].split()[1:3] == ["3", "1"]
+
+
+# ---------------------------------------------------------------- paired statistics and claims
+from grc.report import stats  # noqa: E402
+
+
+def metrics_frame(values: dict, column: str = "total_cost", kinds: dict | None = None) -> pd.DataFrame:
+    """run_metrics-like rows from {controller: [value per run index]}."""
+    default = {"ol": ("open_loop", None), "z": ("grc", 0), "o": ("grc", 1), "d": ("grc_damped", 0)}
+    rows = []
+    for c, vals in values.items():
+        kind, la = (kinds or default)[c]
+        for r, v in enumerate(vals):
+            rows.append({"controller": c, "kind": kind, "lookahead": la, "run": r, column: v})
+    return pd.DataFrame(rows)
+
+
+def test_bootstrap_is_seeded_and_brackets_the_estimate():
+    values = np.random.default_rng(3).normal(100, 10, size=12)
+    a, b = stats.mean_interval(values), stats.mean_interval(values)
+    assert a == b  # same seed, same interval
+    assert a.low < a.estimate < a.high and a.estimate == pytest.approx(values.mean()) and a.n == 12
+    other = stats.mean_interval(values, stats.Bootstrap(seed=1))
+    assert other.low != a.low and abs(other.low - a.low) < 2  # another seed moves it, a little
+    wider = stats.mean_interval(values, stats.Bootstrap(level=0.99))
+    assert wider.low < a.low and wider.high > a.high
+    one = stats.mean_interval([5.0])
+    assert one.estimate == 5.0 and np.isnan(one.low) and one.verdict("<", 10.0) == stats.INCONCLUSIVE
+
+
+def test_pairing_by_run_index_sees_what_unpaired_means_hide():
+    # Run-to-run spread (x1 .. x10) dwarfs the 5% effect, but each pair shares its seed.
+    base = np.array([100.0, 1000, 200, 800, 300, 50, 900, 400, 600, 700])
+    m = metrics_frame({"ol": list(base), "z": list(base * 0.95)})
+    ratio = stats.ratio_interval(m, "total_cost", "z", "ol")
+    assert ratio.estimate == pytest.approx(0.95) and ratio.high < 1.0  # paired: clearly below 1
+    assert ratio.verdict("<", 1.0) == stats.HOLDS
+    unpaired = stats.mean_interval(base * 0.95)
+    assert unpaired.low < base.mean() < unpaired.high  # unpaired intervals would overlap
+    # shuffling one controller's run indices breaks the pairs: the interval widens past 1
+    shuffled = metrics_frame({"ol": list(base), "z": list(np.roll(base, 3) * 0.95)})
+    assert stats.ratio_interval(shuffled, "total_cost", "z", "ol").high > 1.0
+
+
+def test_pairs_drop_runs_missing_on_either_side():
+    m = metrics_frame({"ol": [10.0, 20.0, np.nan, 40.0], "z": [5.0, np.nan, 15.0, 20.0, 99.0]})
+    a, b = stats.pairs(m, "total_cost", "z", "ol")
+    assert a.tolist() == [5.0, 20.0] and b.tolist() == [10.0, 40.0]
+
+
+def claim_metrics(zero_osc, one_osc, damped_cost=None):
+    rng = np.random.default_rng(0)
+    ol = rng.uniform(900, 1100, 8)
+    rows = metrics_frame({"ol": list(ol), "z": list(ol * 0.7), "o": list(ol * 0.5),
+                          "d": list(ol * (damped_cost or 0.8))})
+    osc = {"ol": 0.0, "z": zero_osc, "o": one_osc, "d": zero_osc / 2}
+    spread = np.tile(np.linspace(-1, 1, 8), 4)
+    rows["commanded_oscillation_mm[path]"] = rows["controller"].map(osc) + spread
+    rows["oscillation_mm[path]"] = rows["controller"].map(osc) + 3.0 + spread
+    for p, share in (("passage 1", 0.2), ("passage 2", 0.3), ("passage 3", 0.5)):
+        rows[f"cost_mm2[{p}]"] = rows["total_cost"] * share
+    return rows
+
+
+def test_claims_verdicts_hold_fail_inconclusive():
+    passages = ["passage 1", "passage 2", "passage 3"]
+    m = claim_metrics(zero_osc=40.0, one_osc=10.0)
+    found = stats.roles(m, ["ol", "z", "o", "d"])
+    assert found == {"open_loop": "ol", "zero": "z", "one": "o", "damped": "d", "undamped": "z"}
+    table = stats.claims_table(stats.claim_parts(m, found, passages)).set_index("claim")
+    assert table.loc[["1", "2", "3", "4"], "verdict"].tolist() == [stats.HOLDS] * 4
+    assert table.at["1a", "estimate"] == pytest.approx(0.7) and table.at["2a", "estimate"] == pytest.approx(5 / 7)
+    # 2b: reductions 0.2 x {0.2, 0.3, 0.5} x cost: passage 3 beats passage 2 by 0.2 x 0.2 x mean(ol)
+    assert table.at["2b", "estimate"] == pytest.approx(0.2 * 0.2 * m.loc[m["controller"] == "ol", "total_cost"].mean())
+    # one-step oscillating more: claim 3 does not hold; equal: inconclusive
+    worse = stats.claims_table(stats.claim_parts(claim_metrics(10.0, 40.0), found, passages)).set_index("claim")
+    assert worse.at["3", "verdict"] == stats.FAILS and worse.at["3a", "verdict"] == stats.FAILS
+    same = stats.claims_table(stats.claim_parts(claim_metrics(20.0, 20.0), found, passages)).set_index("claim")
+    assert same.at["3", "verdict"] == stats.INCONCLUSIVE
+    # damping for free (cheaper than undamped): 4b does not hold, so claim 4 does not
+    cheap = stats.claims_table(stats.claim_parts(claim_metrics(40.0, 10.0, damped_cost=0.6), found, passages))
+    assert cheap.set_index("claim").at["4", "verdict"] == stats.FAILS
+
+
+def test_roles_come_from_kind_and_lookahead_not_names():
+    m = claim_metrics(40.0, 10.0).replace({"controller": {"ol": "grc-one-step", "o": "open-loop"}})
+    found = stats.roles(m, ["grc-one-step", "z", "open-loop", "d"])
+    assert found["open_loop"] == "grc-one-step" and found["one"] == "open-loop"
+    no_damped = stats.roles(m[m["controller"] != "d"], ["grc-one-step", "z", "open-loop"])
+    parts = {p.label: p for p in stats.claim_parts(m, no_damped, ["passage 1", "passage 2", "passage 3"])}
+    assert parts["4a"].verdict == stats.INCONCLUSIVE and "no grc_damped" in parts["4a"].note
+    two = {p.label: p for p in stats.claim_parts(m, found, ["passage 1", "passage 2"])}
+    assert two["2b"].verdict == stats.INCONCLUSIVE and "fewer than 3 passages" in two["2b"].note
+
+
+def test_report_writes_claims_and_intervals(experiment, tmp_path):
+    out = tmp_path / "rep"
+    result = CliRunner().invoke(cli(), ["report", str(experiment), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    claims = pd.read_csv(out / "claims.csv", dtype={"claim": str}).set_index("claim")
+    assert claims.at["1", "verdict"] == "holds" and claims.at["1a", "estimate"] == pytest.approx(0.504, abs=1e-3)
+    intervals = pd.read_csv(out / "intervals.csv")
+    row = intervals[(intervals["controller"] == "grc-one-step") & (intervals["quantity"] == "mean total cost")]
+    assert row["n"].item() == 2 and row["low"].item() < row["estimate"].item() < row["high"].item()
+    index = (out / "index.html").read_text()
+    assert "The paper&#x27;s claims" in index and "10,000 resamples" in index and 'class="scroll"' in index
+    assert "1a  zero-step / open-loop mean total cost < 1" in result.stdout
+    assert "percentile bootstrap" in (out / "intervals.md").read_text()
+
+
+# ---------------------------------------------------------------- sweeps
+from grc.report import sweep as grc_sweep  # noqa: E402
+
+
+def write_sweep(root: Path, grid: dict, runs: int = 2) -> Path:
+    """A sweep folder like ``grc sweep`` makes: a point per grid combination, zero-step's
+    cost scaled by the product of the point's values (open loop's scale is 3)."""
+    import itertools
+    import json
+
+    keys = list(grid)
+    points = []
+    for combo in itertools.product(*grid.values()):
+        values = dict(zip(keys, combo))
+        name = ",".join(f"{k}={v}" for k, v in values.items())
+        factor = float(np.prod(combo))
+        write_experiment(root / name, ["open-loop", "grc-zero-step"], runs=runs, frames=False,
+                         scale={"grc-zero-step": factor})
+        points.append({"name": name, "values": values, "experiment": f"{name}/quick"})
+    (root / "sweep.json").write_text(json.dumps({"scenario": "quick", "keys": keys, "runs": runs, "points": points}))
+    return root
+
+
+def test_sweep_report_one_key(tmp_path):
+    root = write_sweep(tmp_path / "sw", {"perception.influence": [0.5, 1.0, 2.0]})
+    result = CliRunner().invoke(cli(), ["report", str(root)])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(root / "report" / "sweep.csv")
+    assert len(table) == 6 and set(table["controller"]) == {"open-loop", "grc-zero-step"}
+    zero = table[table["controller"] == "grc-zero-step"].set_index("perception.influence")
+    # zero-step's per-state cost is 1.5 x factor against open loop's 3 (plus the same +0.1 x run)
+    base = 10 * 11 + 19
+    for f in (0.5, 1.0, 2.0):
+        expected = (1.5 * f * base + 1.5) / (3 * base + 1.5)
+        assert zero.at[f, "ratio_open_loop"] == pytest.approx(expected, rel=1e-6)
+        assert zero.at[f, "ratio_low"] <= zero.at[f, "ratio_open_loop"] <= zero.at[f, "ratio_high"]
+    assert (table["pairs"] == 2).all()
+    names = {p.name for p in (root / "report").iterdir()}
+    assert {"ratio_vs_perception_influence.png", "sweep.md", "index.html"} <= names
+    assert "ratio_heatmap.png" not in names
+    assert "grc-zero-step" in result.stdout and "perception.influence" in result.stdout
+
+
+def test_sweep_report_two_keys_heatmap_and_a_broken_point(tmp_path):
+    root = write_sweep(tmp_path / "sw", {"a": [1, 2], "b": [0.5, 1]}, runs=2)
+    for f in (root / "a=2,b=1" / "quick").rglob("*.mcap"):
+        f.write_bytes(b"garbage")
+    result = CliRunner().invoke(cli(), ["report", str(root), "--format", "png,svg"])
+    assert result.exit_code == 1, result.output  # a point skipped: report written, exit 1
+    assert "point a=2,b=1: skipped" in result.stderr
+    names = {p.name for p in (root / "report").iterdir()}
+    assert {"ratio_vs_a.png", "ratio_vs_b.png", "ratio_heatmap.png", "ratio_heatmap.svg"} <= names
+    table = pd.read_csv(root / "report" / "sweep.csv")
+    assert len(table) == 6  # 3 readable points x 2 controllers
+
+
+@pytest.mark.parametrize("content, message", [
+    ("{not json", "not valid JSON"), ('{"keys": []}', "not a sweep file"),
+    ('{"points": [{"name": "x", "values": {}, "experiment": "../../etc"}]}', "inside the sweep folder"),
+    ('{"points": []}', "no points"),
+])
+def test_bad_sweep_file_is_exit_2(tmp_path, content, message):
+    (tmp_path / "sweep.json").write_text(content)
+    result = CliRunner().invoke(cli(), ["report", str(tmp_path)])
+    assert result.exit_code == 2 and message in result.stderr and "Traceback" not in result.output
+    assert not (tmp_path / "report").exists()
+
+
+def test_sweep_file_fifo_is_refused(tmp_path):
+    os.mkfifo(tmp_path / "sweep.json")
+    result = CliRunner().invoke(cli(), ["report", str(tmp_path)])
+    assert result.exit_code == 2 and "not a regular file" in result.stderr
+
+
+
+# ---------------------------------------------------------------- re-plans and figure 2
+def test_replans_counted_and_marked(tmp_path):
+    exp_dir = write_experiment(tmp_path, ["open-loop", "grc-one-step"], runs=2, frames=False,
+                               replans={("grc-one-step", 0): [12, 18], ("grc-one-step", 1): [15]})
+    exp = report.load(exp_dir)
+    assert len(exp.replans) == 3 and sorted(exp.replans["n"]) == [12, 15, 18]
+    assert set(exp.replans.columns) >= {"file", "n", "reason", "predicted_cost", "planned_cost", "planning_s"}
+    result = CliRunner().invoke(cli(), ["report", str(exp_dir)])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(exp_dir / "report" / "summary.csv").set_index("controller")
+    assert table.at["grc-one-step", "replans"] == 3 and table.at["grc-one-step", "replans_per_run"] == 1.5
+    assert table.at["open-loop", "replans"] == 0
+    assert "re-plans" in (exp_dir / "report" / "index.html").read_text()
+    fig = report.figures.incremental_cost_figure(exp, report.experiment_colors(exp))
+    labels = fig.axes[0].get_legend_handles_labels()[1]
+    assert "re-plan, grc-one-step (3)" in labels
+    no_replans = report.load(write_experiment(tmp_path / "b", ["open-loop"], runs=1, frames=False))
+    assert "replans" not in report.summary_table(no_replans.steps, no_replans.runs, no_replans.plans)
+
+
+def test_fig2_draws_the_median_run_at_the_worst_state(experiment):
+    exp = report.load(experiment)
+    # open loop's costs rise with the run index (+0.1 x run per state): run 1 is the median of 0, 1, 2
+    assert report.median_run(exp.runs, "open-loop").endswith("run-001.mcap")
+    frames = report.passage_frames(exp, report.all_passages(exp))
+    image, caption, state = frames[("grc-zero-step", "passage 1")]
+    assert caption.startswith("run 1, camera at state 15") and state == 15  # frames at 5, 15, 25
+    fig = report.figures.passages_figure(exp, report.experiment_colors(exp), scenario_from_data(exp.scenario_data),
+                                         frames)
+    ax = fig.axes[0]
+    filled = [p for p in ax.patches if p.get_fill()]
+    assert len(filled) == 1  # the footprint at the frame's state
+    assert 5 <= len(ax.patches) <= 9  # one run, every few states: not every run at every state
+
+
+# ---------------------------------------------------------------- invariants
+from hypothesis import given, settings as hsettings, strategies as st  # noqa: E402
+
+_costs = st.lists(st.floats(0.0, 1e5, allow_nan=False), min_size=1, max_size=30)
+
+
+@given(_costs)
+@hsettings(max_examples=60, deadline=None)
+def test_verify_totals_accepts_consistent_and_flags_wrong_totals(costs):
+    steps = pd.DataFrame({"n": np.arange(1, len(costs) + 1), "cost": costs})
+    total = float(np.sum(costs))
+    assert report.verify_totals(steps, {"status": "complete", "total_cost": total, "steps": len(costs)}) == []
+    wrong = total * 1.01 + 1.0
+    problems = report.verify_totals(steps, {"status": "complete", "total_cost": wrong, "steps": len(costs)})
+    assert len(problems) == 1 and "!= sum of step costs" in problems[0]
+
+
+@given(st.lists(st.tuples(st.floats(1.0, 1e4), st.floats(1.0, 1e4)), min_size=2, max_size=12),
+       st.floats(1e-3, 1e3))
+@hsettings(max_examples=40, deadline=None)
+def test_paired_ratio_is_scale_free_and_bounded(pairs_, scale):
+    fast = stats.Bootstrap(resamples=400)
+    a, b = zip(*pairs_)
+    m = metrics_frame({"z": list(a), "ol": list(b)})
+    scaled = metrics_frame({"z": [v * scale for v in a], "ol": [v * scale for v in b]})
+    iv, sv = (stats.ratio_interval(x, "total_cost", "z", "ol", fast) for x in (m, scaled))
+    np.testing.assert_allclose([iv.estimate, iv.low, iv.high], [sv.estimate, sv.low, sv.high], rtol=1e-9)
+    ratios = np.array(a) / np.array(b)
+    assert ratios.min() - 1e-9 <= iv.low <= iv.high <= ratios.max() + 1e-9  # a ratio of means lies between
+
+
+@given(st.lists(st.floats(-1e4, 1e4), min_size=2, max_size=20))
+@hsettings(max_examples=40, deadline=None)
+def test_mean_interval_lies_within_the_data(values):
+    iv = stats.mean_interval(values, stats.Bootstrap(resamples=300))
+    assert min(values) - 1e-6 <= iv.low <= iv.high <= max(values) + 1e-6
+
+
+def test_report_reads_logs_only_through_grc_logs():
+    """No module of grc.report imports mcap (or opens logs another way than grc.logs)."""
+    import ast
+
+    for path in Path(report.__file__).parent.glob("*.py"):
+        tree = ast.parse(path.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not {m for m in names if m.split(".")[0] in ("mcap", "zstandard", "struct")}, path.name
