@@ -74,7 +74,7 @@ def make_summary(n_steps=5, status="complete", scale=1.0):
 
 def make_replan(n):
     return {"n": n, "reason": "unexpected cost 12 mm^2 ahead", "predicted_cost": 12.0,
-            "planned_cost": [0.0, 1.0], "states": [[0.15, 0.1, 0.0], [0.2, 0.12, 0.0]], "planning_s": 0.01}
+            "planned_cost": 1.0, "states": [[0.15, 0.1, 0.0], [0.2, 0.12, 0.0]], "planning_s": 0.01}
 
 
 def frame(n, shape=(12, 16)):
