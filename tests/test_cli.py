@@ -12,6 +12,7 @@ from grc.cli.main import main
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = str(ROOT / "scenarios" / "quick.yaml")
+QUICK_TEXT = Path(QUICK).read_bytes()
 
 
 def invoke(*args):
@@ -53,6 +54,14 @@ HOSTILE = {
     "unknown.yaml": b"name: x\nmap: {width: 0.2, height: 0.2, cell: 0.005}\nblocks: []\nstart: [0.1, 0.05, 0]\ngoal: [0.1, 0.1, 0]\ncolour: red\n",
     "binary.yaml": bytes(range(256)) * 4,
     "object.yaml": b"name: !!python/object/apply:os.system ['touch /tmp/grc-pwned']\n",
+    "bomb.yaml": b"a: &a [x, x, x, x, x, x, x, x, x]\n" + b"".join(
+        f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n".encode() for i in range(8)),
+    "deep.yaml": b"[" * 100_000 + b"]" * 100_000,
+    "controller.yaml": QUICK_TEXT.replace(b"name: grc-one-step,", b"name: " + b"c" * 300 + b","),
+    "op.yaml": QUICK_TEXT.replace(b"op: stiffness", b"op: {x: 1}"),
+    "runs.yaml": QUICK_TEXT.replace(b"runs: 2", b"runs: 1000000000"),
+    "offmap.yaml": QUICK_TEXT.replace(b"op: stiffness, blocks: [R], factor: 1.2",
+                                      b"op: offset, blocks: [R], by: [0.5, 0]"),
 }
 
 
@@ -67,6 +76,7 @@ def test_hostile_scenarios_exit_2_without_traceback_or_output(tmp_path, name, co
     assert r.exit_code == 2, r.output
     assert "Traceback" not in r.output
     assert str(bad) in r.output
+    assert len(r.output) < 400 and r.output.count("\n") <= 2, r.output
     assert not out.exists()
     assert not Path("/tmp/grc-pwned").exists()
 
@@ -99,3 +109,17 @@ def test_plan_pareto_front(tmp_path):
 def test_bad_pareto_is_usage_error():
     r = CliRunner().invoke(main, ["plan", QUICK, "--pareto", "0:2"])
     assert r.exit_code == 2 and "--pareto" in r.output
+
+
+@pytest.mark.parametrize("kind", ["fifo", "dev-zero", "directory"])
+def test_files_that_are_not_regular_are_refused_without_hanging(tmp_path, kind):
+    import os
+
+    target = {"fifo": tmp_path / "s.yaml", "dev-zero": Path("/dev/zero"), "directory": tmp_path}[kind]
+    if kind == "fifo":
+        os.mkfifo(target)
+    r = subprocess.run([sys.executable, "-m", "grc", "run", str(target), "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and ("regular" in r.stderr or "directory" in r.stderr), r.stderr
+    assert not (tmp_path / "out").exists()

@@ -3,6 +3,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, strategies as st
 
 from grc.core import perturb
 from grc.backends import load_scenario, scenario_from_data, scenario_schema
@@ -132,3 +133,114 @@ def test_json_schema_accepts_shipped_scenarios():
         jsonschema.validate(yaml.safe_load(path.read_text()), schema)
     with pytest.raises(jsonschema.ValidationError):
         jsonschema.validate({**minimal(), "colour": 1}, schema)
+
+
+# --- What a scenario may cost: every refusal names the field and the limit, before allocating.
+
+def quick() -> dict:
+    return yaml.safe_load((ROOT / "scenarios" / "quick.yaml").read_text())
+
+
+def with_(path: str, value) -> dict:
+    data = quick()
+    node = data
+    keys = path.split(".")
+    for k in keys[:-1]:
+        node = node[int(k)] if isinstance(node, list) else node[k]
+    node[int(keys[-1]) if isinstance(node, list) else keys[-1]] = value
+    return data
+
+
+BOWTIE = [[0.0, 0.0], [0.04, 0.02], [0.04, 0.0], [0.0, 0.01]]
+TOO_COSTLY = [
+    ("map.width", 1e308, "map.width", "too many"),
+    ("map", {"width": 100.0, "height": 100.0, "cell": 0.001}, "map.cell", "MAX_COST_VOLUME"),
+    ("planner.headings", 1_000_000, "map.cell", "cost volume"),
+    ("planner.headings", 720, "planner.headings", "MAX_HEADINGS"),
+    ("perturbations.1.vertices_per_edge", 100_000_000, "perturbations[1].vertices_per_edge", "MAX_VERTICES"),
+    ("perturbations.1.vertices_per_edge", 1e8, "perturbations[1].vertices_per_edge", "expected an integer"),
+    ("camera.px_per_mm", 1000, "camera.px_per_mm", "MAX_CAMERA_PIXELS"),
+    ("camera.noise_floor_frames", 10**6, "camera.noise_floor_frames", "MAX_NOISE_FLOOR_FRAMES"),
+    ("experiment.runs", 10**9, "experiment.runs", "MAX_RUNS"),
+    ("name", "x" * 300, "name", "1 to 64 characters"),
+    ("name", "a\0b", "name", "letters, digits"),
+    ("name", "../etc", "name", "letters, digits"),
+    ("experiment.controllers.0.name", "c" * 300, "experiment.controllers[0].name", "1 to 64"),
+    ("experiment.controllers.0.name", "a/b", "experiment.controllers[0].name", "folder"),
+    ("blocks.0.name", "L\nR", "blocks[0].name", "control characters"),
+    ("perturbations.0.op", {"x": 1}, "perturbations[0].op", "unknown op"),
+    ("robot", {"footprint": BOWTIE}, "robot.footprint", "not a simple polygon"),
+    ("blocks.0", {"name": "L", "polygon": [[p[0], p[1] + 0.09] for p in BOWTIE]}, "blocks[0]", "not a simple polygon"),
+    ("perturbations", [{"op": "offset", "blocks": ["L"], "by": [1.0, 0.0]}], "perturbations", "outside the"),
+    ("perturbations", [{"op": "grow", "block": "R", "side": "right", "by": 0.05}], "perturbations", "outside the"),
+]
+
+
+@pytest.mark.parametrize("path,value,field,message", TOO_COSTLY, ids=[f"{t[0]}={str(t[1])[:12]}" for t in TOO_COSTLY])
+def test_costly_or_malformed_scenarios_are_refused_naming_field_and_limit(path, value, field, message):
+    with pytest.raises(ScenarioError) as e:
+        scenario_from_data(with_(path, value), "bad.yaml")
+    assert e.value.field.startswith(field), e.value
+    assert message in e.value.problem
+    assert len(str(e.value)) < 300
+
+
+def test_the_shipped_scenarios_are_far_inside_the_limits():
+    from grc.scenario import limits
+
+    s = load_scenario(ROOT / "scenarios" / "paper.yaml")
+    ny, nx = s.model.shape
+    assert ny * nx * s.planner.headings * 20 < limits.MAX_COST_VOLUME
+    assert (ROOT / "scenarios" / "paper.yaml").stat().st_size * 100 < limits.MAX_FILE_BYTES
+    assert max(len(b.polygon) for b in s.real.blocks) * 100 < limits.MAX_VERTICES
+
+
+BOMB = b"a: &a [x, x, x, x, x, x, x, x, x]\n" + b"".join(
+    f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]\n".encode() for i in range(8)) + b"name: *i\n"
+
+
+@pytest.mark.parametrize("content,message", [
+    (BOMB, "MAX_NODES"),
+    (b"name: " + b"[" * 100_000 + b"]" * 100_000 + b"\n", "MAX_DEPTH"),
+    (b"- " * 5_000 + b"x\n", "MAX_DEPTH"),
+    (b"#" * (2 << 20), "MAX_FILE_BYTES"),
+], ids=["alias-bomb", "deep-flow", "deep-block", "huge"])
+def test_hostile_yaml_structure_is_refused_in_one_short_line(tmp_path, content, message):
+    p = tmp_path / "bad.yaml"
+    p.write_bytes(content)
+    with pytest.raises(ScenarioError) as e:
+        load_scenario(p)
+    assert message in str(e.value) and len(str(e.value)) < 300 and "\n" not in str(e.value)
+
+
+def test_only_regular_files_are_read(tmp_path):
+    import os
+
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)  # nobody writes: reading it would hang forever
+    for p in (fifo, Path("/dev/zero"), tmp_path):
+        with pytest.raises(ScenarioError, match="regular|directory"):
+            load_scenario(p)
+
+
+@pytest.mark.parametrize("polygon,expected", [
+    ([[0, 0], [1, 0], [1, 1], [0, 1]], False),
+    ([[0, 0], [1, 1], [1, 0], [0, 1]], True),
+    ([[0, 0], [2, 0], [2, 2], [1, 0], [0, 2]], True),  # a vertex on a non-adjacent edge
+    ([[0, 0], [0.5, 0], [1, 0], [1, 1], [0, 1]], False),  # collinear neighbours
+])
+def test_self_intersection(polygon, expected):
+    from grc.core.world import self_intersects
+
+    assert self_intersects(polygon) is expected
+
+
+@given(st.integers(3, 40), st.floats(0.0, 0.45), st.integers(0, 2**31))
+def test_star_shaped_polygons_are_simple(n, wobble, seed):
+    from grc.core.world import self_intersects
+
+    rng = np.random.default_rng(seed)
+    # Angles around the origin with every gap < pi: the origin is inside, the polygon is star-shaped.
+    angles = 2 * np.pi * (np.arange(n) + rng.uniform(0, 0.5, n)) / n
+    r = 1.0 + rng.uniform(-wobble, wobble, n)
+    assert not self_intersects(np.c_[r * np.cos(angles), r * np.sin(angles)])

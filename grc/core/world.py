@@ -107,3 +107,45 @@ def rasterize(world: World, samples: int = 8) -> MaterialGrids:
             foam += cov
             sensitivity += cov * material.sensitivity
     return MaterialGrids(sensitivity, np.clip(foam, 0.0, 1.0), rigid)
+
+
+def self_intersects(polygon, tol: float = 1e-12) -> bool:
+    """Whether two non-adjacent edges of the closed ``polygon`` ``(k, 2)`` cross or touch.
+
+    A simple polygon (the only kind the rasterizer, the sim's mesher and the area
+    measurement handle correctly) has none. Vectorized over edge pairs, in chunks.
+
+    >>> self_intersects([[0, 0], [1, 0], [1, 1], [0, 1]])
+    False
+    >>> self_intersects([[0, 0], [1, 1], [1, 0], [0, 1]])  # a bow tie
+    True
+    """
+    p = np.asarray(polygon, dtype=float)
+    n = len(p)
+    if n < 4:
+        return False
+    a, b = p, np.roll(p, -1, axis=0)
+    idx = np.arange(n)
+
+    def cross(u, v):
+        return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+    def on_segment(d, q, s0, s1):
+        lo, hi = np.minimum(s0, s1) - tol, np.maximum(s0, s1) + tol
+        return (np.abs(d) <= tol) & ((q >= lo) & (q <= hi)).all(-1)
+
+    chunk = max(1, 2_000_000 // n)
+    for start in range(0, n, chunk):
+        i = idx[start:start + chunk, None]
+        A, B = a[i], b[i]  # (c, 1, 2)
+        C, D = a[None, :], b[None, :]  # (1, n, 2)
+        d1, d2 = cross(B - A, C - A), cross(B - A, D - A)
+        d3, d4 = cross(D - C, A - C), cross(D - C, B - C)
+        proper = (((d1 > tol) & (d2 < -tol)) | ((d1 < -tol) & (d2 > tol))) & (
+            ((d3 > tol) & (d4 < -tol)) | ((d3 < -tol) & (d4 > tol)))
+        touch = (on_segment(d1, C, A, B) | on_segment(d2, D, A, B) | on_segment(d3, A, C, D)
+                 | on_segment(d4, B, C, D))
+        adjacent = (idx[None, :] == i) | (idx[None, :] == (i + 1) % n) | (idx[None, :] == (i - 1) % n)
+        if ((proper | touch) & ~adjacent).any():
+            return True
+    return False

@@ -322,6 +322,11 @@ def prepare(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ..
     check_compatible(exp_dir, scenario, base_seed)
     controllers = controllers if controllers is not None else scenario.controllers
     runs = scenario.runs if runs is None else runs
+    from grc.scenario.limits import MAX_EXECUTIONS, MAX_RUNS
+
+    if runs > MAX_RUNS or runs * len(controllers) > MAX_EXECUTIONS:
+        raise UsageError(f"--runs {runs} x {len(controllers)} controllers is more than the limits "
+                         f"({MAX_RUNS} runs, {MAX_EXECUTIONS} executions; grc.scenario.limits)")
     return exp_dir, tasks_for(scenario, out, controllers, runs, base_seed)
 
 

@@ -26,7 +26,8 @@ from grc.core.errors import ScenarioError
 from grc.core.geometry import points_in_polygon, transform_points
 from grc.core.perception import PerceptionSettings
 from grc.core.settings import FieldError, dataclass_schema, from_mapping, require, to_mapping
-from grc.core.world import Block, Material, World
+from grc.core.world import Block, Material, World, self_intersects
+from grc.scenario import limits
 from grc.scenario.spec import BackendSpec, MaterialSpec, Robot, Scenario, ScenarioSpec
 
 
@@ -55,7 +56,10 @@ def parse_yaml(text: str | bytes, source: str) -> Any:
         except UnicodeDecodeError as e:
             raise ScenarioError(source, "", f"not a text file (invalid UTF-8 at byte {e.start})") from None
     try:
+        limits.check_yaml(text, _StrictLoader)  # depth and alias expansion, before building objects
         return yaml.load(text, Loader=_StrictLoader)  # noqa: S506 - a SafeLoader subclass
+    except ValueError as e:
+        raise ScenarioError(source, "", str(e)) from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -71,9 +75,11 @@ def load(path: str | Path, backends: Mapping[str, type]) -> Scenario:
     path = Path(path)
     source = str(path)
     try:
-        data = path.read_bytes()
+        data = limits.read_bounded(path)
     except OSError as e:
         raise ScenarioError(source, "", f"cannot read: {e.strerror or e}") from None
+    except ValueError as e:
+        raise ScenarioError(source, "", str(e)) from None
     return from_data(parse_yaml(data, source), backends, source)
 
 
@@ -84,6 +90,7 @@ def from_data(data: Any, backends: Mapping[str, type], source: str = "<scenario>
         raise ScenarioError(source, "", f"a scenario must be a mapping of sections, this file is {kind}")
     try:
         spec = from_mapping(ScenarioSpec, data)
+        limits.check_budget(spec)  # before any world, grid or frame is built
         return build(spec, backends, source)
     except FieldError as e:
         raise ScenarioError(source, e.field, e.problem) from None
@@ -105,11 +112,7 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
         require(b.name not in names[:i], f"{where}.name", f"duplicate block name {b.name!r}")
         require(b.material in materials, f"{where}.material",
                 f"unknown material {b.material!r} (defined: {', '.join(materials) or 'none'})")
-        poly = b.to_polygon()
-        lo, hi = poly.min(0), poly.max(0)
-        tol = 1e-9
-        require(lo[0] >= -tol and lo[1] >= -tol and hi[0] <= spec.map.width + tol and hi[1] <= spec.map.height + tol,
-                where, f"block {b.name!r} extends outside the {spec.map.width} x {spec.map.height} m map")
+        _check_block(b.name, b.to_polygon(), spec.map, where, margin=1e-9)
     model = World(spec.map.width, spec.map.height, spec.map.cell,
                   tuple(Block(b.name, b.to_polygon(), b.material) for b in spec.blocks), materials)
 
@@ -118,14 +121,21 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
         where = f"perturbations[{i}]"
         require(isinstance(raw, dict) and "op" in raw, where, f"needs an 'op' ({', '.join(perturb.OPS)})")
         op = raw["op"]
-        require(op in perturb.OPS, f"{where}.op", f"unknown op {op!r} (known: {', '.join(perturb.OPS)})")
+        require(isinstance(op, str) and op in perturb.OPS, f"{where}.op", f"unknown op {op!r} (known: {', '.join(perturb.OPS)})")
         p = from_mapping(perturb.OPS[op], {k: v for k, v in raw.items() if k != "op"}, where)
         for name in perturb.block_names(p):
             require(name in names, where, f"unknown block {name!r}")
         perturbations.append(p)
     real = perturb.apply(model, tuple(perturbations))
+    for i, (m, r) in enumerate(zip(model.blocks, real.blocks)):
+        # Jitter may push an edge block's outline a little past the map's edge; the grid
+        # drops what lies outside a cell, so one cell is the tolerance.
+        _check_block(r.name, r.polygon, spec.map, f"perturbations (block {r.name})", margin=spec.map.cell,
+                     what="after the perturbations ")
 
     footprint = np.asarray(spec.robot.footprint, dtype=float)
+    # (after the budget check: the test is quadratic in the vertices)
+    require(not self_intersects(footprint), "robot.footprint", "is not a simple polygon (its edges cross)")
     start, goal = np.asarray(spec.start, dtype=float), np.asarray(spec.goal, dtype=float)
     for label, pose in (("start", start), ("goal", goal)):
         _check_pose(label, pose, footprint, model)
@@ -166,6 +176,14 @@ def _backend(raw: Any, backends: Mapping[str, type]) -> BackendSpec:
         require(key == "name" or key in backends, f"backend.{key}", f"unknown field (known: name, {known})")
     settings = {k: from_mapping(cls, raw.get(k) or {}, f"backend.{k}") for k, cls in backends.items()}
     return BackendSpec(name=name, settings=settings)
+
+
+def _check_block(name: str, polygon: np.ndarray, m: Any, where: str, margin: float, what: str = "") -> None:
+    """A block must be a simple polygon inside the map (within ``margin`` metres)."""
+    lo, hi = polygon.min(0), polygon.max(0)
+    require(lo[0] >= -margin and lo[1] >= -margin and hi[0] <= m.width + margin and hi[1] <= m.height + margin,
+            where, f"block {name!r} {what}extends outside the {m.width} x {m.height} m map")
+    require(not self_intersects(polygon), where, f"block {name!r} {what}is not a simple polygon (its edges cross)")
 
 
 def _check_pose(label: str, pose: np.ndarray, footprint: np.ndarray, world: World) -> None:

@@ -145,6 +145,7 @@ class MapSpec:
             require(getattr(self, name) > 0, name, f"must be > 0, got {getattr(self, name)}")
         for name in ("width", "height"):
             cells = getattr(self, name) / self.cell
+            require(cells < 1e9, name, f"is {cells:.3g} cells; too many (see grc.scenario.limits)")
             require(abs(cells - round(cells)) < 1e-6, name, f"must be a whole number of cells ({cells:g})")
 
 
