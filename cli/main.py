@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
+import time
 from pathlib import Path
 
 import click
@@ -49,10 +50,10 @@ def load_scenario(path: str):
 
 
 def write_json(path: Path, data) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(data, indent=1))
-    tmp.replace(path)
+    """Write JSON whole or not at all; a read-only or full disk is one line (exit 1)."""
+    from grc.run.folder import write_atomic
+
+    write_atomic(path, json.dumps(data, indent=1))
 
 
 # ---------------------------------------------------------------- scenarios
@@ -165,11 +166,43 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
 DEFAULT_SCENARIO = "paper"
 
 
+class ProgressLines:
+    """Without a terminal: a line about every 10% of the executions (for CI logs)."""
+
+    def __init__(self, total: int):
+        self.total, self.done, self.next = total, 0, 0.1
+        self.t0 = time.monotonic()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+    def update(self, n: int) -> None:
+        self.done += n
+        if self.done >= self.total * self.next - 1e-9 or self.done == self.total:
+            while self.next <= self.done / self.total + 1e-9:
+                self.next += 0.1
+            click.echo(f"progress: {self.done}/{self.total} executions ({100 * self.done // self.total}%), "
+                       f"{time.monotonic() - self.t0:.0f} s", err=True)
+
+
 def progress_printer(total: int, quiet: bool):
-    """A progress bar with ETA on a terminal; silent otherwise or with --quiet."""
-    if quiet or not sys.stderr.isatty() or total == 0:
+    """A progress bar with ETA on a terminal, a line every ~10% otherwise; none with --quiet."""
+    if quiet or total == 0:
         return None
+    if not sys.stderr.isatty():
+        return ProgressLines(total)
     return click.progressbar(length=total, label="executions", show_eta=True, show_pos=True, file=sys.stderr)
+
+
+def _explicit(name: str, value):
+    """``value`` if the option ``name`` was given on the command line, else None."""
+    from click.core import ParameterSource
+
+    source = click.get_current_context().get_parameter_source(name)
+    return value if source == ParameterSource.COMMANDLINE else None
 
 
 def print_table(rows: list[dict]) -> None:
@@ -209,8 +242,28 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
     A rerun of the same experiment resumes: complete logs are kept, missing ones are run.
     """
     from grc.run import experiment
+    from grc.run.folder import Started
 
     s = load_scenario(scenario_file)
+    exp_dir = experiment.experiment_dir(out, s)
+    started = None
+    if resume:
+        if not exp_dir.is_dir():
+            raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")
+        started = Started.load(exp_dir)
+        if started is not None:  # resume exactly what was started; refuse contradicting options
+            given = {"--runs": (runs, started.runs), "--seed": (seed, started.seed),
+                     "--backend": (backend, started.backend),
+                     "--controller": (tuple(controller_names) or None, started.controllers),
+                     "--camera-every": (_explicit("camera_every", camera_every), started.camera_every),
+                     "--timeout": (_explicit("timeout", timeout), started.timeout)}
+            clash = [f"{k} {v!r} (started with {w!r})" for k, (v, w) in given.items()
+                     if v is not None and v != w and not (k == "--controller" and tuple(v) == tuple(w))]
+            if clash:
+                raise click.BadParameter(f"{exp_dir} was started with other options: {'; '.join(clash)}; "
+                                         "drop them to resume it", param_hint="--resume")
+            runs, seed, backend = started.runs, started.seed, started.backend
+            controller_names, camera_every, timeout = started.controllers, started.camera_every, started.timeout
     controllers = s.controllers
     if controller_names:
         known = {c.name: c for c in s.controllers}
@@ -220,10 +273,10 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
                                      param_hint="--controller")
         controllers = tuple(known[n] for n in dict.fromkeys(controller_names))
     exp_dir, tasks = experiment.prepare(s, out, controllers, runs, seed)
-    if resume and not exp_dir.exists():
-        raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")
     base_seed = s.seed if seed is None else seed
-    options = experiment.Options(backend=backend or s.backend.name, camera_every=camera_every, timeout=timeout)
+    backend_options = started.backend_options if started is not None else {}
+    options = experiment.Options(backend=backend or s.backend.name, camera_every=camera_every, timeout=timeout,
+                                 backend_options=backend_options)
     todo = experiment.pending(tasks)
     click.echo(f"{s.name}: {len(tasks)} executions ({len(controllers)} controllers x {len(tasks) // len(controllers)}), "
                f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)
@@ -255,6 +308,9 @@ def run(scenario_file, controller_names, runs, seed, backend, out, workers, exec
     print_table(outcome.table)
     click.echo(f"{outcome.completed + outcome.aborted} executed, {outcome.skipped} kept, "
                f"{outcome.aborted} aborted in {outcome.wall_s:.1f} s -> {exp_dir}", err=True)
+    if outcome.kept_aborted:
+        click.echo(f"re-ran {len(outcome.kept_aborted)} aborted execution(s); the earlier attempts are kept "
+                   f"beside them, e.g. {outcome.kept_aborted[0]}", err=True)
     for f in failures:
         click.echo(f"aborted: {f}", err=True)
     if outcome.aborted:

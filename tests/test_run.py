@@ -37,7 +37,7 @@ def quick_logs(tmp_path_factory):
     out = tmp_path_factory.mktemp("logs")
     r = run_cli("--out", str(out), "--runs", "2", "--workers", "1", "--camera-every", "5",
                 *sum((["--controller", c] for c in CONTROLLERS), []))
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output
     return out, r
 
 
@@ -60,10 +60,9 @@ def test_logs_hold_the_contract(quick_logs):
     assert run.meta["controller"]["lookahead"] == 1 and run.meta["controller"]["metric"][2] > 0
     assert run.meta["scenario_sha256"] == load_scenario(QUICK).sha256
     n_states = len(run.plan["states"]) - 1
-    assert run.summary["status"] in ("complete", "aborted")
+    assert run.summary["status"] == "complete"
     assert [s["n"] for s in run.steps] == list(range(1, run.summary["steps"] + 1))
-    if run.summary["status"] == "complete":
-        assert run.summary["steps"] == n_states
+    assert run.summary["steps"] == n_states
     last = run.steps[-1]
     assert last["cumulative"] == pytest.approx(sum(s["cost"] for s in run.steps))
     assert run.summary["total_cost"] == pytest.approx(last["cumulative"])
@@ -102,7 +101,7 @@ def test_rerun_resumes_without_touching_complete_logs(quick_logs, tmp_path):
     victim.unlink()
     r = run_cli("--out", str(out), "--runs", "2", "--workers", "1", "--camera-every", "5",
                 *sum((["--controller", c] for c in CONTROLLERS), []))
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output
     assert "3 already complete" in r.output
     for f, (d, m) in before.items():
         if f != victim:
@@ -117,7 +116,7 @@ def test_same_command_gives_the_same_numbers(tmp_path, quick_logs):
     out, _ = quick_logs
     r = run_cli("--out", str(tmp_path), "--runs", "1", "--workers", "1", "--controller", "grc-one-step",
                 "--camera-every", "0")
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output
     a = logs.read_run(out / "quick" / "grc-one-step" / "run-000.mcap")
     b = logs.read_run(tmp_path / "quick" / "grc-one-step" / "run-000.mcap")
     assert a.steps == b.steps
@@ -127,7 +126,7 @@ def test_workers_do_not_change_results(tmp_path, quick_logs):
     out, _ = quick_logs
     r = run_cli("--out", str(tmp_path), "--runs", "2", "--workers", "2", "--controller", "open-loop",
                 "--camera-every", "0")
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output
     for i in range(2):
         a = logs.read_run(out / "quick" / "open-loop" / f"run-{i:03d}.mcap")
         b = logs.read_run(tmp_path / "quick" / "open-loop" / f"run-{i:03d}.mcap")
@@ -207,7 +206,7 @@ def test_sigkill_leaves_complete_logs_readable_and_resume_finishes(tmp_path):
         assert logs.read_summary(f) is not None
     r = CliRunner().invoke(main, ["run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1", "--resume",
                                   "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"])
-    assert r.exit_code in (0, 1), r.output
+    assert r.exit_code == 0, r.output
     assert len(list(out.glob("quick/*/run-*.mcap"))) == 6 and not list(out.rglob("*.part"))
     for f, d in kept.items():
         assert digest(f) == d
@@ -225,7 +224,7 @@ def test_dask_executor_gives_identical_runs(tmp_path, quick_logs):
                                             executor=pool)
     finally:
         pool.shutdown()
-    assert outcome.completed + outcome.aborted == 2
+    assert outcome.completed == 2 and outcome.aborted == 0
     for i in range(2):
         a = logs.read_run(out / "quick" / "open-loop" / f"run-{i:03d}.mcap")
         b = logs.read_run(tmp_path / "quick" / "open-loop" / f"run-{i:03d}.mcap")
@@ -271,6 +270,15 @@ def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path, worke
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
-    assert not list(out.rglob("*.part"))
+    assert not list(out.rglob("*.part")) and not (out / "quick" / "grc.lock").exists()
     for f in out.glob("quick/*/run-*.mcap"):
         assert logs.read_summary(f)["status"] == "complete"
+    if workers == "2":
+        return
+    # The printed hint resumes what was started (3 runs of 2 controllers; quick.yaml says 2 runs).
+    hint = err.split("resume with: ", 1)[1].split()
+    assert hint[:2] == ["grc", "run"]
+    r = CliRunner().invoke(main, hint[1:], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in out.glob("quick/*/run-*.mcap")) == sorted(
+        [f"run-{i:03d}.mcap" for i in range(3)] * 2)

@@ -61,3 +61,12 @@ class BaselineError(GrcError):
     """The baseline file is missing, unreadable or not a grc baseline. Exit status 2."""
 
     exit_code = 2
+
+
+class OutputError(GrcError):
+    """An output cannot be written: a read-only or full disk, a path that is a file.
+    Nothing partial is left behind (exit 1; a path that cannot be a folder is exit 2)."""
+
+
+class BusyError(GrcError):
+    """Another live grc process is writing the same experiment folder (its lock names it)."""

@@ -10,11 +10,16 @@ Layout of an experiment folder ``<out>/<scenario>/``::
 
     scenario.yaml     the resolved scenario (every default filled in)
     plan.json         the plan, reused while the scenario's hash is unchanged
+    options.json      what it was started with (runs, controllers, seed...): --resume reuses it
     provenance.json   grc version, git commit, packages, host, seeds, status
+    grc.lock          while a grc process writes it (``PID host``)
     <controller>/run-NNN.mcap   one log per execution
+    <controller>/aborted-run-NNN-K.mcap   earlier aborted attempts, kept for the record
 
 A rerun of the same experiment resumes: complete logs are kept as they are, only the
-missing executions run (``.part`` files of killed runs are started afresh).
+missing and aborted executions run (``.part`` files of killed runs are started afresh).
+The folder's mechanics (lock, atomic writes, options) are in ``grc.run.folder``, the
+executors in ``grc.run.workers``.
 """
 
 from __future__ import annotations
@@ -26,7 +31,7 @@ import subprocess
 import sys
 import time
 import zlib
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
@@ -34,7 +39,9 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from grc import __version__
-from grc.run import stop
+from grc.run import stop, workers
+from grc.run.folder import Lock, Started, discard_partial, keep_aborted, log_status, make_dirs, write_atomic
+from grc.run.workers import make_executor  # noqa: F401  (the CLI's entry point to executors)
 from grc.core.control import ControllerSpec
 from grc.core.errors import UsageError
 from grc.plan import Plan, plan_scenario
@@ -87,10 +94,8 @@ def tasks_for(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, 
 
 
 def pending(tasks: list[Task]) -> list[Task]:
-    """Tasks whose log is not complete yet."""
-    from grc.logs import is_complete
-
-    return [t for t in tasks if not is_complete(t.path)]
+    """Tasks whose log is not complete yet: missing, unfinished, or aborted (re-run)."""
+    return [t for t in tasks if log_status(t.path) != "complete"]
 
 
 # ---------------------------------------------------------------- the experiment folder
@@ -124,13 +129,6 @@ def cached_plan(exp_dir: Path, scenario: Scenario) -> Plan | None:
     except (OSError, ValueError, KeyError):
         pass
     return None
-
-
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def git_state() -> dict[str, Any]:
@@ -179,71 +177,49 @@ def provenance(scenario: Scenario, base_seed: int, options: Options, status: str
     }
 
 
-# ---------------------------------------------------------------- executors
+# ---------------------------------------------------------------- executing
 
 
-def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Executor | None:
-    """``None`` means run inline in this process (one worker, simplest to debug)."""
-    if kind == "dask":
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise UsageError("--executor dask needs the 'distributed' extra: pip install 'grc[distributed]'") from None
-        client = Client(scheduler) if scheduler else Client(LocalCluster(n_workers=workers, threads_per_worker=1,
-                                                                          processes=True, dashboard_address=None))
-        return _DaskExecutor(client)
-    if workers <= 1:
-        return None
-    import multiprocessing
+@dataclass(frozen=True)
+class Job:
+    """One task of one experiment (a sweep runs the jobs of many experiments together)."""
 
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=stop.install)
+    scenario: Scenario
+    plan: Plan
+    task: Task
 
 
-class _DaskExecutor(Executor):
-    """A Dask client as a ``concurrent.futures.Executor`` that also closes the client."""
-
-    def __init__(self, client):
-        self.client = client
-        self._inner = client.get_executor(pure=False)
-
-    def submit(self, fn, /, *args, **kwargs):
-        return self._inner.submit(fn, *args, **kwargs)
-
-    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False):
-        self._inner.shutdown(wait=wait)
-        cluster = getattr(self.client, "cluster", None)
-        self.client.close()
-        if cluster is not None:
-            cluster.close()
+def _finish(executor: Executor | None, result: Any, task: Task) -> dict[str, Any]:
+    """The summary of a finished execution; a worker that returned its log's bytes (Dask)
+    has them written here, under ``--out``."""
+    if isinstance(result, tuple):
+        summary, data = result
+        write_atomic(task.path, data)
+        return summary
+    return result
 
 
-def execute_task(scenario: Scenario, plan: Plan, task: Task, options: Options) -> dict[str, Any]:
-    """Run one execution and write its log; returns its summary. Runs in a worker."""
-    from grc.run.loop import execute_logged
-
-    return execute_logged(scenario, plan, task, options)
-
-
-def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Options, executor: Executor | None,
-              on_done: Callable[[Task, dict[str, Any]], None]) -> None:
-    """Execute ``tasks`` inline or on ``executor``, calling ``on_done`` as each finishes.
+def run_jobs(jobs: list[Job], options: Options, executor: Executor | None,
+             on_done: Callable[[Job, dict[str, Any]], None]) -> None:
+    """Execute ``jobs`` inline or on ``executor``, calling ``on_done`` as each finishes.
 
     A stop request (``grc.run.stop``) cancels what has not started; running executions stop
     at their next state, and ``KeyboardInterrupt`` is raised here.
     """
     if executor is None:
-        for t in tasks:
+        for j in jobs:
             stop.check()
-            on_done(t, execute_task(scenario, plan, t, options))
+            on_done(j, workers.execute_task(j.scenario, j.plan, j.task, options))
         return
-    futures: dict[Future, Task] = {executor.submit(execute_task, scenario, plan, t, options): t for t in tasks}
+    fn = workers.execute_returning_log if getattr(executor, "returns_logs", False) else workers.execute_task
+    futures: dict[Future, Job] = {executor.submit(fn, j.scenario, j.plan, j.task, options): j for j in jobs}
     waiting = set(futures)
     try:
         while waiting:
             done, waiting = wait(waiting, timeout=0.2, return_when=FIRST_COMPLETED)
             for f in done:
-                on_done(futures[f], f.result())
+                job = futures[f]
+                on_done(job, _finish(executor, f.result(), job.task))
             stop.check()
     except BaseException:
         for f in futures:
@@ -252,18 +228,6 @@ def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Option
         # that the caller's clean-up sees every file they leave.
         wait([f for f in futures if not f.cancelled()], timeout=60)
         raise
-
-
-def discard_partial(exp_dir: Path) -> list[Path]:
-    """Remove ``.part`` logs left by an interrupted or killed run."""
-    removed = []
-    for p in exp_dir.glob("*/run-*.mcap.part"):
-        try:
-            p.unlink()
-            removed.append(p)
-        except OSError:
-            pass
-    return removed
 
 
 def iter_summaries(exp_dir: Path) -> Iterator[dict[str, Any]]:
@@ -312,6 +276,7 @@ class Outcome:
     aborted: int = 0
     table: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
+    kept_aborted: list[Path] = field(default_factory=list)
 
 
 def prepare(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ...] | None = None,
@@ -330,40 +295,100 @@ def prepare(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ..
     return exp_dir, tasks_for(scenario, out, controllers, runs, base_seed)
 
 
+@dataclass
+class Experiment:
+    """An open experiment folder (locked, headers written), while its tasks execute."""
+
+    scenario: Scenario
+    exp_dir: Path
+    tasks: list[Task]
+    options: Options
+    base_seed: int
+    plan: Plan
+    lock: Lock
+    outcome: Outcome
+    t0: float = field(default_factory=time.perf_counter)
+
+    def jobs(self) -> list[Job]:
+        return [Job(self.scenario, self.plan, t) for t in pending(self.tasks)]
+
+    def record(self, summary: dict[str, Any]) -> None:
+        if summary.get("status") == "complete":
+            self.outcome.completed += 1
+        else:
+            self.outcome.aborted += 1
+
+
+def started_with(tasks: list[Task], options: Options, base_seed: int) -> Started:
+    """The options record of an experiment made of ``tasks``."""
+    runs = max((t.run for t in tasks), default=-1) + 1
+    return Started(runs=runs, controllers=tuple(dict.fromkeys(t.controller.name for t in tasks)), seed=base_seed,
+                   camera_every=options.camera_every, timeout=options.timeout, backend=options.backend,
+                   backend_options=dict(options.backend_options))
+
+
+def open_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
+                    plan: Plan | None = None) -> Experiment:
+    """Plan (or reuse the plan), take the folder's lock and write its headers.
+
+    Planning comes first: a scenario that cannot be planned leaves no folder. Aborted
+    logs of earlier attempts are moved aside (``aborted-run-NNN-K.mcap``) to run again.
+    """
+    import yaml
+
+    plan = plan or cached_plan(exp_dir, scenario) or plan_scenario(scenario)
+    make_dirs(exp_dir)
+    lock = Lock(exp_dir).acquire()
+    try:
+        todo = pending(tasks)
+        outcome = Outcome(exp_dir, total=len(tasks), skipped=len(tasks) - len(todo))
+        write_atomic(exp_dir / "scenario.yaml", yaml.safe_dump(scenario.resolved, sort_keys=False))
+        write_atomic(exp_dir / "plan.json", json.dumps({**plan.to_json(), "scenario_sha256": scenario.sha256},
+                                                        indent=1))
+        started_with(tasks, options, base_seed).save(exp_dir)
+        discard_partial(exp_dir)
+        for t in todo:
+            if log_status(t.path) == "aborted":
+                outcome.kept_aborted.append(keep_aborted(t.path))
+        counts = {"total": len(tasks), "complete": outcome.skipped}
+        write_atomic(exp_dir / "provenance.json",
+                     json.dumps(provenance(scenario, base_seed, options, "running", counts), indent=1))
+    except BaseException:
+        lock.release()
+        raise
+    return Experiment(scenario, exp_dir, tasks, options, base_seed, plan, lock, outcome)
+
+
+def close_experiment(exp: Experiment, status: str) -> Outcome:
+    """Write the final provenance and release the lock (also after an interruption)."""
+    o = exp.outcome
+    try:
+        discard_partial(exp.exp_dir)
+        counts = {"total": len(exp.tasks), "complete": o.skipped + o.completed, "aborted": o.aborted}
+        write_atomic(exp.exp_dir / "provenance.json",
+                     json.dumps(provenance(exp.scenario, exp.base_seed, exp.options, status, counts), indent=1))
+    finally:
+        exp.lock.release()
+    o.table = cost_table(exp.exp_dir, list(dict.fromkeys(t.controller.name for t in exp.tasks)))
+    o.wall_s = time.perf_counter() - exp.t0
+    return o
+
+
 def run_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
                    executor: Executor | None = None, on_done: Callable[[Task, dict[str, Any]], None] | None = None,
                    plan: Plan | None = None) -> Outcome:
     """Plan (or reuse the plan), then execute the tasks whose logs are not complete."""
-    import yaml
+    exp = open_experiment(scenario, exp_dir, tasks, options, base_seed=base_seed, plan=plan)
 
-    t0 = time.perf_counter()
-    todo = pending(tasks)
-    outcome = Outcome(exp_dir, total=len(tasks), skipped=len(tasks) - len(todo))
-    # Plan before writing anything: a scenario that cannot be planned leaves no folder.
-    plan = plan or cached_plan(exp_dir, scenario) or plan_scenario(scenario)
-    exp_dir.mkdir(parents=True, exist_ok=True)
-    write_atomic(exp_dir / "scenario.yaml", yaml.safe_dump(scenario.resolved, sort_keys=False))
-    write_atomic(exp_dir / "plan.json", json.dumps({**plan.to_json(), "scenario_sha256": scenario.sha256}, indent=1))
-    discard_partial(exp_dir)
-    counts = {"total": len(tasks), "complete": outcome.skipped}
-    write_atomic(exp_dir / "provenance.json", json.dumps(provenance(scenario, base_seed, options, "running", counts), indent=1))
-
-    def done(task: Task, summary: dict[str, Any]) -> None:
-        if summary.get("status") == "complete":
-            outcome.completed += 1
-        else:
-            outcome.aborted += 1
+    def done(job: Job, summary: dict[str, Any]) -> None:
+        exp.record(summary)
         if on_done is not None:
-            on_done(task, summary)
+            on_done(job.task, summary)
 
     status = "interrupted"
     try:
-        run_tasks(scenario, plan, todo, options, executor, done)
-        status = "complete" if outcome.aborted == 0 else "failed"
+        run_jobs(exp.jobs(), options, executor, done)
+        status = "complete" if exp.outcome.aborted == 0 else "failed"
     finally:
-        discard_partial(exp_dir)
-        counts = {"total": len(tasks), "complete": outcome.skipped + outcome.completed, "aborted": outcome.aborted}
-        write_atomic(exp_dir / "provenance.json", json.dumps(provenance(scenario, base_seed, options, status, counts), indent=1))
-    outcome.table = cost_table(exp_dir, list(dict.fromkeys(t.controller.name for t in tasks)))
-    outcome.wall_s = time.perf_counter() - t0
+        outcome = close_experiment(exp, status)
     return outcome

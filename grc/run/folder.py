@@ -1,0 +1,217 @@
+"""The experiment folder on disk: atomic writes, the writer's lock, the options it was
+started with, and the bookkeeping of unfinished and aborted logs.
+
+Everything here is about surviving the outside world: a second ``grc run`` into the same
+folder (refused by ``Lock``, which names the live writer's PID and takes over a lock
+whose process is gone), a kill at any moment (every file is written under ``.part``,
+fsynced and renamed, so a file is either whole or absent), a full or read-only disk
+(one ``OutputError`` line, no ``.part`` left), and ``--resume`` (``Started`` records the
+options so the resumed experiment is the one that was started).
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import socket
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from grc.core.errors import BusyError, OutputError, UsageError
+
+LOCK_NAME = "grc.lock"
+OPTIONS_NAME = "options.json"
+
+
+def output_error(err: OSError, path: Path) -> Exception:
+    """The one-line error for an ``OSError`` while writing ``path``: exit 2 when the path
+    cannot be a folder (a file is in the way), exit 1 otherwise (permissions, full disk)."""
+    why = err.strerror or str(err)
+    if err.errno in (errno.ENOTDIR, errno.EEXIST):
+        return UsageError(f"cannot write {path}: {why} (a file is in the way of the output folder)")
+    return OutputError(f"cannot write {path}: {why}")
+
+
+def make_dirs(path: Path) -> None:
+    """``mkdir -p`` that fails with one line (``output_error``)."""
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise output_error(e, path) from None
+
+
+def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> None:
+    """Write ``data`` to ``path`` whole or not at all: ``.part`` + fsync + rename.
+
+    On any error (read-only folder, full disk) the ``.part`` file is removed and an
+    ``OutputError`` (or ``UsageError`` for a path that cannot be a folder) is raised.
+    """
+    path = Path(path)
+    make_dirs(path.parent)
+    tmp = path.with_name(path.name + ".part")
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    try:
+        with open(tmp, "wb") as f:
+            f.write(raw)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise output_error(e, path) from None
+
+
+# ---------------------------------------------------------------- the lock
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+class Lock:
+    """An exclusive writer's lock on a folder: ``<folder>/grc.lock`` holding ``PID host``.
+
+    A second writer is refused with ``BusyError`` naming the PID; a lock left by a dead
+    process on this host (a SIGKILL) is taken over. Use as a context manager.
+    """
+
+    def __init__(self, folder: Path):
+        self.path = Path(folder) / LOCK_NAME
+        self.held = False
+
+    def _owner(self) -> tuple[int | None, str]:
+        try:
+            pid, _, host = self.path.read_text().strip().partition(" ")
+            return int(pid), host
+        except (OSError, ValueError):
+            return None, ""
+
+    def acquire(self) -> "Lock":
+        me = f"{os.getpid()} {socket.gethostname()}\n"
+        for _ in range(5):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+            except FileExistsError:
+                pid, host = self._owner()
+                if pid is not None and (host != socket.gethostname() or _alive(pid)):
+                    where = "" if host == socket.gethostname() else f" on {host}"
+                    raise BusyError(f"{self.path.parent} is being written by grc PID {pid}{where}; wait for it to "
+                                    f"finish (or remove {self.path} if that process is gone)") from None
+                try:  # stale (its process is gone) or unreadable half-written: take it over
+                    self.path.unlink()
+                except FileNotFoundError:
+                    pass
+                continue
+            except OSError as e:
+                raise output_error(e, self.path) from None
+            try:
+                os.write(fd, me.encode())
+            finally:
+                os.close(fd)
+            self.held = True
+            return self
+        raise BusyError(f"{self.path}: could not take the lock (contended)")
+
+    def release(self) -> None:
+        if self.held and self._owner()[0] == os.getpid():
+            try:
+                self.path.unlink()
+            except OSError:
+                pass
+        self.held = False
+
+    def __enter__(self) -> "Lock":
+        return self.acquire()
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+# ---------------------------------------------------------------- the options it was started with
+
+
+@dataclass(frozen=True)
+class Started:
+    """What an experiment folder was started with; ``--resume`` runs exactly this again."""
+
+    runs: int
+    controllers: tuple[str, ...]
+    seed: int
+    camera_every: int
+    timeout: float | None
+    backend: str
+    backend_options: dict[str, Any] = field(default_factory=dict)
+
+    def save(self, folder: Path) -> None:
+        write_atomic(Path(folder) / OPTIONS_NAME, json.dumps(asdict(self), indent=1))
+
+    @classmethod
+    def load(cls, folder: Path) -> "Started | None":
+        """The recorded options, or None for a folder without (or with an unreadable) record."""
+        try:
+            data = json.loads((Path(folder) / OPTIONS_NAME).read_text())
+            return cls(**{**data, "controllers": tuple(data["controllers"])})
+        except (OSError, ValueError, TypeError, KeyError):
+            return None
+
+
+# ---------------------------------------------------------------- unfinished and aborted logs
+
+
+def log_status(path: Path) -> str:
+    """``complete``, ``aborted`` (a finished log whose execution failed) or ``missing``
+    (absent, unfinished or unreadable)."""
+    from grc.core.errors import LogError
+    from grc.logs import read_summary
+
+    if not path.is_file():
+        return "missing"
+    try:
+        summary = read_summary(path)
+    except LogError:
+        return "missing"
+    if summary is None:
+        return "missing"
+    return "complete" if summary.get("status") == "complete" else "aborted"
+
+
+def aborted_name(path: Path, k: int) -> Path:
+    """Where the ``k``-th aborted attempt of ``path`` is kept: ``aborted-run-003-1.mcap``
+    (outside the ``run-*.mcap`` pattern, so readers and reports do not count it)."""
+    return path.with_name(f"aborted-{path.stem}-{k}{path.suffix}")
+
+
+def keep_aborted(path: Path) -> Path:
+    """Move an aborted log aside (for the record) so the execution can run again."""
+    k = 1
+    while aborted_name(path, k).exists():
+        k += 1
+    target = aborted_name(path, k)
+    try:
+        os.replace(path, target)
+    except OSError as e:
+        raise output_error(e, target) from None
+    return target
+
+
+def discard_partial(folder: Path) -> list[Path]:
+    """Remove ``.part`` logs left by an interrupted or killed run."""
+    removed = []
+    for p in Path(folder).glob("*/run-*.mcap.part"):
+        try:
+            p.unlink()
+            removed.append(p)
+        except OSError:
+            pass
+    return removed
