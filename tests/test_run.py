@@ -282,3 +282,14 @@ def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path, worke
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in out.glob("quick/*/run-*.mcap")) == sorted(
         [f"run-{i:03d}.mcap" for i in range(3)] * 2)
+
+
+def test_common_random_numbers_run_r_has_one_seed_for_every_controller(quick_logs):
+    out, _ = quick_logs
+    seeds = {(c, i): logs.read_meta(out / "quick" / c / f"run-{i:03d}.mcap")["seed"] for c in CONTROLLERS
+             for i in range(2)}
+    s = load_scenario(QUICK)
+    for i in range(2):
+        assert {seeds[(c, i)] for c in CONTROLLERS} == {experiment.run_seed(s.seed, i)}
+    assert seeds[(CONTROLLERS[0], 0)] != seeds[(CONTROLLERS[0], 1)]
+    assert experiment.run_seed(s.seed, 0) != experiment.run_seed(s.seed + 1, 0)

@@ -3,8 +3,9 @@
 The fan-out is written against ``concurrent.futures.Executor``: inline for one worker,
 a process pool for several, or a Dask cluster (``distributed``, optional) beyond one
 machine. Every execution is a pure function of (scenario, plan, controller, seed), and
-seeds come from ``numpy.random.SeedSequence`` over (base seed, controller, repetition),
-so the logs are the same whatever runs them.
+seeds come from ``numpy.random.SeedSequence`` over (base seed, repetition) -- the same
+for every controller (common random numbers) -- so the logs are the same whatever runs
+them, and the controllers' run r can be compared pair by pair.
 
 Layout of an experiment folder ``<out>/<scenario>/``::
 
@@ -30,7 +31,6 @@ import platform
 import subprocess
 import sys
 import time
-import zlib
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,14 +69,16 @@ class Options:
     backend_options: dict[str, Any] = field(default_factory=dict)
 
 
-def run_seed(base_seed: int, controller: str, run: int) -> int:
-    """The seed of one execution, from the base seed, controller name and repetition.
+def run_seed(base_seed: int, run: int) -> int:
+    """The seed of repetition ``run``, from the base seed and the repetition only.
 
-    >>> run_seed(0, "open-loop", 0) == run_seed(0, "open-loop", 0) != run_seed(0, "open-loop", 1)
+    Common random numbers: every controller's run ``r`` sees the same seed (the same
+    sensor noise, the same physics), so controllers compare pair by pair.
+
+    >>> run_seed(0, 0) == run_seed(0, 0) != run_seed(0, 1)
     True
     """
-    key = zlib.crc32(controller.encode("utf-8"))
-    return int(np.random.SeedSequence([base_seed, key, run]).generate_state(1, np.uint32)[0])
+    return int(np.random.SeedSequence([base_seed, run]).generate_state(1, np.uint32)[0])
 
 
 def experiment_dir(out: Path, scenario: Scenario) -> Path:
@@ -87,7 +89,7 @@ def tasks_for(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, 
     from grc.logs import run_path
 
     return [
-        Task(c, r, run_seed(base_seed, c.name, r), run_path(out, scenario.name, c.name, r))
+        Task(c, r, run_seed(base_seed, r), run_path(out, scenario.name, c.name, r))
         for c in controllers
         for r in range(runs)
     ]
