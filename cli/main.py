@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import json
 import sys
-import time
 from pathlib import Path
 
 import click
@@ -42,11 +41,34 @@ def main(ctx: click.Context, debug: bool) -> None:
     ctx.obj = {"debug": debug}
 
 
-def load_scenario(path: str):
-    """The scenario named or at ``path`` (``paper`` finds a shipped one), validated."""
+DEFAULT_SCENARIO = "paper"
+
+
+def load_scenario(path: str, overrides: dict | None = None):
+    """The scenario named or at ``path`` (``paper`` finds a shipped one), with ``--set``
+    ``overrides`` applied, validated."""
     from grc import backends, scenario
 
-    return backends.load_scenario(scenario.resolve_path(path))
+    return scenario.load(scenario.resolve_path(path), backends.SETTINGS, overrides)
+
+
+def parse_sets(ctx, param, values: tuple[str, ...]) -> dict:
+    """``--set KEY=VALUE`` (repeatable) -> {path: value}; a malformed one is exit 2."""
+    from grc.core.settings import FieldError
+    from grc.scenario import overrides
+
+    out = {}
+    for v in values:
+        try:
+            key, value = overrides.parse_assignment(v)
+        except FieldError as e:
+            raise click.BadParameter(str(e), param_hint="--set") from None
+        out[key] = value
+    return out
+
+
+SET_HELP = ("Override a scenario value: a dotted path with list indices and a YAML value, e.g. "
+            "perception.influence=0.005 or experiment.controllers[2].alpha=1.0 (repeatable).")
 
 
 def write_json(path: Path, data) -> None:
@@ -120,7 +142,9 @@ def scenarios_schema() -> None:
 @click.option("--png", type=click.Path(dir_okay=False, path_type=Path), help="Draw the path over the model.")
 @click.option("--pareto", metavar="START:STOP:COUNT", help="Sweep the Pareto weight w, e.g. 0:1:21.")
 @click.option("-w", "weight", type=click.FloatRange(0, 1), help="Pareto weight (default: the scenario's).")
-def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None) -> None:
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", callback=parse_sets, help=SET_HELP)
+def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None,
+         sets: dict) -> None:
     """Plan SCENARIO on its model with lattice A* and print a summary."""
     from grc import plan as plans
 
@@ -130,7 +154,7 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
             ws = plans.parse_sweep(pareto)
         except ValueError as e:
             raise click.BadParameter(str(e), param_hint="--pareto") from None
-    s = load_scenario(scenario_file)
+    s = load_scenario(scenario_file, sets)
     if ws is not None:
         front = plans.pareto_front(s, ws)
         click.echo(f"{'w':>6} {'length':>9} {'cost mm2':>11} {'states':>7}")
@@ -158,163 +182,6 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
         from grc.report import figures
 
         figures.plan_figure(s, p, png)
-
-
-# ---------------------------------------------------------------- run
-
-
-DEFAULT_SCENARIO = "paper"
-
-
-class ProgressLines:
-    """Without a terminal: a line about every 10% of the executions (for CI logs)."""
-
-    def __init__(self, total: int):
-        self.total, self.done, self.next = total, 0, 0.1
-        self.t0 = time.monotonic()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc) -> None:
-        pass
-
-    def update(self, n: int) -> None:
-        self.done += n
-        if self.done >= self.total * self.next - 1e-9 or self.done == self.total:
-            while self.next <= self.done / self.total + 1e-9:
-                self.next += 0.1
-            click.echo(f"progress: {self.done}/{self.total} executions ({100 * self.done // self.total}%), "
-                       f"{time.monotonic() - self.t0:.0f} s", err=True)
-
-
-def progress_printer(total: int, quiet: bool):
-    """A progress bar with ETA on a terminal, a line every ~10% otherwise; none with --quiet."""
-    if quiet or total == 0:
-        return None
-    if not sys.stderr.isatty():
-        return ProgressLines(total)
-    return click.progressbar(length=total, label="executions", show_eta=True, show_pos=True, file=sys.stderr)
-
-
-def _explicit(name: str, value):
-    """``value`` if the option ``name`` was given on the command line, else None."""
-    from click.core import ParameterSource
-
-    source = click.get_current_context().get_parameter_source(name)
-    return value if source == ParameterSource.COMMANDLINE else None
-
-
-def print_table(rows: list[dict]) -> None:
-    if not rows:
-        return
-    click.echo(f"{'controller':<24} {'runs':>4} {'aborted':>7} {'mean mm2':>10} {'min':>10} {'max':>10} {'vs open loop':>12}")
-    for r in rows:
-        ratio = "" if r["ratio"] != r["ratio"] else f"{r['ratio']:.2f}"
-        click.echo(f"{r['controller']:<24} {r['runs']:>4} {r['aborted']:>7} {r['mean']:>10.0f} {r['min']:>10.0f} "
-                   f"{r['max']:>10.0f} {ratio:>12}")
-
-
-@main.command()
-@click.argument("scenario_file", metavar="[SCENARIO]", required=False, default=DEFAULT_SCENARIO)
-@click.option("--controller", "controller_names", multiple=True, metavar="NAME",
-              help="Run only these controllers of the scenario (repeatable).")
-@click.option("--runs", type=click.IntRange(min=1), help="Executions per controller (default: the scenario's).")
-@click.option("--seed", type=click.IntRange(min=0), help="Base seed (default: the scenario's).")
-@click.option("--backend", type=click.Choice(["sim", "pr2"]), help="Backend (default: the scenario's).")
-@click.option("--out", type=click.Path(file_okay=False, path_type=Path), default=Path("logs"), show_default=True,
-              help="Log folder; logs go to OUT/<scenario>/<controller>/run-NNN.mcap.")
-@click.option("--workers", type=click.IntRange(min=1), help="Parallel executions (default: the machine's cores).")
-@click.option("--executor", type=click.Choice(["process", "dask"]), default="process", show_default=True,
-              help="Where executions run: local processes, or a Dask cluster.")
-@click.option("--scheduler", metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 (default: a local cluster).")
-@click.option("--resume", is_flag=True, help="Require an existing experiment folder and finish it.")
-@click.option("--camera-every", type=click.IntRange(min=0), default=10, show_default=True,
-              help="Log a camera frame every K states (0: none).")
-@click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=600.0, show_default=True,
-              help="Abort an execution after this many wall seconds.")
-@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
-def run(scenario_file, controller_names, runs, seed, backend, out, workers, executor, scheduler, resume,
-        camera_every, timeout, quiet) -> None:
-    """Plan SCENARIO once, then execute it with each controller, logging every execution.
-
-    With no SCENARIO, runs the paper's experiment (scenarios/paper.yaml) into logs/paper/.
-    A rerun of the same experiment resumes: complete logs are kept, missing ones are run.
-    """
-    from grc.run import experiment
-    from grc.run.folder import Started
-
-    s = load_scenario(scenario_file)
-    exp_dir = experiment.experiment_dir(out, s)
-    started = None
-    if resume:
-        if not exp_dir.is_dir():
-            raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")
-        started = Started.load(exp_dir)
-        if started is not None:  # resume exactly what was started; refuse contradicting options
-            given = {"--runs": (runs, started.runs), "--seed": (seed, started.seed),
-                     "--backend": (backend, started.backend),
-                     "--controller": (tuple(controller_names) or None, started.controllers),
-                     "--camera-every": (_explicit("camera_every", camera_every), started.camera_every),
-                     "--timeout": (_explicit("timeout", timeout), started.timeout)}
-            clash = [f"{k} {v!r} (started with {w!r})" for k, (v, w) in given.items()
-                     if v is not None and v != w and not (k == "--controller" and tuple(v) == tuple(w))]
-            if clash:
-                raise click.BadParameter(f"{exp_dir} was started with other options: {'; '.join(clash)}; "
-                                         "drop them to resume it", param_hint="--resume")
-            runs, seed, backend = started.runs, started.seed, started.backend
-            controller_names, camera_every, timeout = started.controllers, started.camera_every, started.timeout
-    controllers = s.controllers
-    if controller_names:
-        known = {c.name: c for c in s.controllers}
-        unknown = [n for n in controller_names if n not in known]
-        if unknown:
-            raise click.BadParameter(f"{', '.join(unknown)} not in {s.source} (known: {', '.join(known)})",
-                                     param_hint="--controller")
-        controllers = tuple(known[n] for n in dict.fromkeys(controller_names))
-    exp_dir, tasks = experiment.prepare(s, out, controllers, runs, seed)
-    base_seed = s.seed if seed is None else seed
-    backend_options = started.backend_options if started is not None else {}
-    options = experiment.Options(backend=backend or s.backend.name, camera_every=camera_every, timeout=timeout,
-                                 backend_options=backend_options)
-    todo = experiment.pending(tasks)
-    click.echo(f"{s.name}: {len(tasks)} executions ({len(controllers)} controllers x {len(tasks) // len(controllers)}), "
-               f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)
-    failures: list[str] = []
-    from grc.run import stop
-
-    with contextlib.ExitStack() as stack:
-        stack.enter_context(stop.on_sigint())
-        pool = experiment.make_executor(executor, workers or experiment.default_workers(), scheduler) if todo else None
-        if pool is not None:
-            stack.callback(pool.shutdown, wait=False, cancel_futures=True)
-        bar = progress_printer(len(todo), quiet)
-        if bar is not None:
-            stack.enter_context(bar)
-
-        def on_done(task, summary):
-            if summary.get("status") != "complete":
-                failures.append(f"{task.path}: {summary.get('reason')}")
-            if bar is not None:
-                bar.update(1)
-
-        try:
-            outcome = experiment.run_experiment(s, exp_dir, tasks, options, base_seed=base_seed, executor=pool,
-                                                on_done=on_done)
-        except KeyboardInterrupt:
-            click.echo(f"\ninterrupted: complete logs are kept in {exp_dir}; resume with: "
-                       f"grc run {scenario_file} --out {out} --resume", err=True)
-            sys.exit(130)
-    print_table(outcome.table)
-    click.echo(f"{outcome.completed + outcome.aborted} executed, {outcome.skipped} kept, "
-               f"{outcome.aborted} aborted in {outcome.wall_s:.1f} s -> {exp_dir}", err=True)
-    if outcome.kept_aborted:
-        click.echo(f"re-ran {len(outcome.kept_aborted)} aborted execution(s); the earlier attempts are kept "
-                   f"beside them, e.g. {outcome.kept_aborted[0]}", err=True)
-    for f in failures:
-        click.echo(f"aborted: {f}", err=True)
-    if outcome.aborted:
-        sys.exit(1)
 
 
 # ---------------------------------------------------------------- logs
@@ -364,7 +231,10 @@ def serve_sim(scenario_file: str, host: str, port: int) -> None:
 
 
 from grc.cli.report_cmds import check, report  # noqa: E402  (thin click commands; heavy imports inside)
+from grc.cli.run_cmds import run, sweep  # noqa: E402
 
+main.add_command(run)
+main.add_command(sweep)
 main.add_command(report)
 main.add_command(check)
 

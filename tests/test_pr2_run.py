@@ -58,8 +58,7 @@ def test_pr2_backend_over_simulated_pr2_matches_sim_backend(pr2_scenario, tmp_pa
         assert len(over_ros.steps) == len(direct.steps)
         # The same seed drives both sims, but the PR2 path draws its random numbers in
         # another order (extra frames, lifted reset), so agreement is statistical:
-        # within 10% of total cost and 4 mm of every reached position (3.2 mm seen with the
-        # common-random-number seeds of grc.run.experiment.run_seed).
+        # within 10% of total cost and 3 mm of every reached position.
         assert over_ros.summary["total_cost"] == pytest.approx(direct.summary["total_cost"], rel=0.10)
         for a, b in zip(over_ros.steps, direct.steps):
-            assert abs(a["reached"][0] - b["reached"][0]) < 4e-3 and abs(a["reached"][1] - b["reached"][1]) < 4e-3
+            assert abs(a["reached"][0] - b["reached"][0]) < 3e-3 and abs(a["reached"][1] - b["reached"][1]) < 3e-3

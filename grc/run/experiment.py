@@ -376,21 +376,39 @@ def close_experiment(exp: Experiment, status: str) -> Outcome:
     return o
 
 
-def run_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
-                   executor: Executor | None = None, on_done: Callable[[Task, dict[str, Any]], None] | None = None,
-                   plan: Plan | None = None) -> Outcome:
-    """Plan (or reuse the plan), then execute the tasks whose logs are not complete."""
-    exp = open_experiment(scenario, exp_dir, tasks, options, base_seed=base_seed, plan=plan)
+def run_experiments(specs: list[tuple[Scenario, Path, list[Task], int]], options: Options, *,
+                    executor: Executor | None = None,
+                    on_done: Callable[[Task, dict[str, Any]], None] | None = None) -> list[Outcome]:
+    """Run several experiments (a sweep's points) as one pool of executions.
 
-    def done(job: Job, summary: dict[str, Any]) -> None:
-        exp.record(summary)
-        if on_done is not None:
-            on_done(job.task, summary)
-
-    status = "interrupted"
+    ``specs``: (scenario, experiment folder, tasks, base seed) per experiment. Every
+    scenario is planned before any folder is written; then each folder is locked and
+    its headers written, the pending executions of all run together on ``executor``,
+    and each folder's provenance is finished (also when interrupted).
+    """
+    plans = [cached_plan(d, s) or plan_scenario(s) for s, d, _, _ in specs]
+    opened: list[Experiment] = []
+    interrupted = True
     try:
-        run_jobs(exp.jobs(), options, executor, done)
-        status = "complete" if exp.outcome.aborted == 0 else "failed"
+        for (s, d, tasks, seed), plan in zip(specs, plans):
+            opened.append(open_experiment(s, d, tasks, options, base_seed=seed, plan=plan))
+        owner = {t.path: exp for exp in opened for t in exp.tasks}
+
+        def done(job: Job, summary: dict[str, Any]) -> None:
+            owner[job.task.path].record(summary)
+            if on_done is not None:
+                on_done(job.task, summary)
+
+        run_jobs([j for exp in opened for j in exp.jobs()], options, executor, done)
+        interrupted = False
     finally:
-        outcome = close_experiment(exp, status)
-    return outcome
+        outcomes = [close_experiment(e, "interrupted" if interrupted else
+                                     "complete" if e.outcome.aborted == 0 else "failed") for e in opened]
+    return outcomes
+
+
+def run_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
+                   executor: Executor | None = None,
+                   on_done: Callable[[Task, dict[str, Any]], None] | None = None) -> Outcome:
+    """Plan (or reuse the plan), then execute the tasks whose logs are not complete."""
+    return run_experiments([(scenario, exp_dir, tasks, base_seed)], options, executor=executor, on_done=on_done)[0]

@@ -28,6 +28,7 @@ from grc.core.perception import PerceptionSettings
 from grc.core.settings import FieldError, dataclass_schema, from_mapping, require, to_mapping
 from grc.core.world import Block, Material, World, self_intersects
 from grc.scenario import limits
+from grc.scenario import overrides as _overrides
 from grc.scenario.spec import BackendSpec, MaterialSpec, Robot, Scenario, ScenarioSpec
 
 
@@ -67,11 +68,12 @@ def parse_yaml(text: str | bytes, source: str) -> Any:
         raise ScenarioError(source, "", f"not valid YAML{where}: {problem}") from None
 
 
-def load(path: str | Path, backends: Mapping[str, type]) -> Scenario:
+def load(path: str | Path, backends: Mapping[str, type], overrides: Mapping[str, Any] | None = None) -> Scenario:
     """Read and validate the scenario file at ``path``.
 
     ``backends`` maps each backend name to its settings dataclass (the ``backend.<name>``
-    sections); ``grc.backends.load_scenario`` passes the registered ones."""
+    sections); ``grc.backends.load_scenario`` passes the registered ones. ``overrides``
+    (dotted path -> value, ``grc.scenario.overrides``) edit the data before validation."""
     path = Path(path)
     source = str(path)
     try:
@@ -80,11 +82,16 @@ def load(path: str | Path, backends: Mapping[str, type]) -> Scenario:
         raise ScenarioError(source, "", f"cannot read: {e.strerror or e}") from None
     except ValueError as e:
         raise ScenarioError(source, "", str(e)) from None
-    return from_data(parse_yaml(data, source), backends, source)
+    return from_data(parse_yaml(data, source), backends, source, overrides)
 
 
-def from_data(data: Any, backends: Mapping[str, type], source: str = "<scenario>") -> Scenario:
-    """Validate plain data (as parsed from YAML) into a ``Scenario``."""
+def from_data(data: Any, backends: Mapping[str, type], source: str = "<scenario>",
+              overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """Validate plain data (as parsed from YAML), with ``overrides`` applied, into a ``Scenario``."""
+    try:
+        data = _overrides.apply(data, dict(overrides or {}))
+    except FieldError as e:
+        raise ScenarioError(source, e.field, e.problem) from None
     if not isinstance(data, dict):
         kind = "empty" if data is None else f"a {type(data).__name__}"
         raise ScenarioError(source, "", f"a scenario must be a mapping of sections, this file is {kind}")
@@ -152,6 +159,8 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     backend = _backend(spec.backend, backends)
 
     resolved = to_mapping(spec)
+    if not resolved["overrides"]:
+        del resolved["overrides"]  # recorded only when there are any: plain scenarios keep their sha256
     resolved["backend"] = {"name": backend.name, **{k: to_mapping(v) for k, v in backend.settings.items()}}
     resolved["materials"] = {k: to_mapping(v) for k, v in materials.items()}
     resolved["perturbations"] = [{"op": raw["op"], **to_mapping(p)} for raw, p in zip(spec.perturbations, perturbations)]

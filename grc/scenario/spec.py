@@ -228,3 +228,4 @@ class ScenarioSpec:
     perception: dict = field(default_factory=dict)
     backend: dict = field(default_factory=dict)
     experiment: ExperimentSpec = field(default_factory=ExperimentSpec)
+    overrides: dict = field(default_factory=dict)

@@ -1,0 +1,104 @@
+"""Sweeps: one experiment per point of a grid of scenario overrides.
+
+``grc sweep SCENARIO --set KEY=V1,V2 [--set KEY2=...]`` runs the cartesian product of the
+values. Each point is an ordinary experiment folder, exactly what ``grc run --out
+DIR/<point> --set ...`` makes, named by the swept values (``perception.influence-0.005``);
+``DIR/sweep.json`` lists them for ``grc report`` (HELPERS.md interface 5)::
+
+    {"scenario": "paper", "keys": ["perception.influence"], "runs": 5,
+     "points": [{"name": "perception.influence-0.001", "values": {"perception.influence": 0.001},
+                 "experiment": "perception.influence-0.001/paper"}, ...]}
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from grc.core.errors import UsageError
+from grc.core.settings import FieldError
+from grc.scenario import limits
+from grc.scenario import overrides as ov
+
+SWEEP_JSON = "sweep.json"
+
+
+@dataclass(frozen=True)
+class Point:
+    """One point of the grid: its folder ``name`` and its override ``values`` (path -> value)."""
+
+    name: str
+    values: dict[str, Any]
+
+
+def split_values(text: str) -> list[str]:
+    """``"0.1,[1, 2],x"`` -> ``["0.1", "[1, 2]", "x"]``: commas inside brackets stay.
+
+    >>> split_values("0.001,0.002,[0, 0.01]")
+    ['0.001', '0.002', '[0, 0.01]']
+    """
+    parts, depth, current = [], 0, ""
+    for ch in text:
+        depth += ch in "[{"
+        depth -= ch in "]}"
+        if ch == "," and depth == 0:
+            parts.append(current)
+            current = ""
+        else:
+            current += ch
+    parts.append(current)
+    return [p.strip() for p in parts]
+
+
+def _safe(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._+-]+", "-", text).strip("-.") or "x"
+
+
+def parse_grid(assignments: tuple[str, ...]) -> dict[str, list[tuple[str, Any]]]:
+    """``("K=V1,V2", ...)`` -> ``{K: [(text, value), ...]}`` in the order given. FieldError if bad."""
+    grid: dict[str, list[tuple[str, Any]]] = {}
+    for a in assignments:
+        key, sep, values = a.partition("=")
+        if not sep:
+            raise FieldError(a[:60] or "(empty)", "a sweep axis is KEY=V1,V2,..., e.g. perception.influence=0.001,0.01")
+        path = ov.dotted(ov.parse_path(key.strip()))
+        if path in grid:
+            raise FieldError(path, "given twice; list all its values in one --set")
+        texts = split_values(values)
+        grid[path] = [(t, ov.parse_value(t, path)) for t in texts]
+    return grid
+
+
+def points(grid: dict[str, list[tuple[str, Any]]]) -> list[Point]:
+    """The cartesian product, each named by the values of the keys that vary (or all)."""
+    varying = [k for k, vs in grid.items() if len(vs) > 1] or list(grid)
+    out, seen = [], set()
+    for combo in itertools.product(*grid.values()):
+        texts = dict(zip(grid, (t for t, _ in combo)))
+        name = "_".join(f"{_safe(k)}-{_safe(texts[k])}" for k in varying)[: limits.MAX_NAME * 2]
+        base, i = name, 1
+        while name in seen:  # two values that read alike once made safe
+            i += 1
+            name = f"{base}-{i}"
+        seen.add(name)
+        out.append(Point(name, dict(zip(grid, (v for _, v in combo)))))
+    return out
+
+
+def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point]) -> dict[str, Any]:
+    """The content of ``sweep.json`` (HELPERS.md interface 5)."""
+    return {"scenario": scenario, "keys": keys, "runs": runs,
+            "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{scenario}"} for p in pts]}
+
+
+def recorded_grid(out: Path) -> tuple[list[Point], int]:
+    """The points and runs of the sweep recorded in ``out/sweep.json`` (for ``--resume``)."""
+    try:
+        data = json.loads((Path(out) / SWEEP_JSON).read_text())
+        return [Point(p["name"], dict(p["values"])) for p in data["points"]], int(data["runs"])
+    except (OSError, ValueError, KeyError, TypeError):
+        raise UsageError(f"nothing to resume in {out} (no readable {SWEEP_JSON})") from None
