@@ -101,11 +101,22 @@ def scenarios_list() -> None:
 
 @scenarios.command("show")
 @click.argument("file")
-def scenarios_show(file: str) -> None:
+@click.option("--explain", is_flag=True, help="One line per key: its value and what it means, with units.")
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", callback=parse_sets, help=SET_HELP)
+def scenarios_show(file: str, explain: bool, sets: dict) -> None:
     """Print the resolved scenario (every default filled in) as YAML."""
     import yaml
 
-    s = load_scenario(file)
+    s = load_scenario(file, sets)
+    if explain:
+        from grc.backends import scenario_schema
+        from grc.scenario.explain import explain as lines
+
+        for path, value, doc in lines(s.resolved, scenario_schema()):
+            shown = json.dumps(value)
+            shown = shown if len(shown) <= 60 else shown[:57] + "..."
+            click.echo(f"{path} = {shown}" + (f"  # {doc}" if doc else ""))
+        return
     click.echo(yaml.safe_dump(s.resolved, sort_keys=False, default_flow_style=None, width=100), nl=False)
 
 

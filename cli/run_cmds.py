@@ -75,15 +75,19 @@ def _explicit(name: str, value):
     return value if source == ParameterSource.COMMANDLINE else None
 
 
-def print_table(outcome) -> None:
-    rows = outcome.table
-    if not rows:
+def print_table(outcome, controllers: list[str]) -> None:
+    """The run table, computed by ``grc.report.summary_table`` (the metrics of ``grc report``)."""
+    from grc import logs, report
+
+    runs = logs.summaries(outcome.exp_dir)
+    if runs.empty:
         return
+    table = report.summary_table(logs.read(outcome.exp_dir), runs, order=controllers)
     click.echo(f"{'controller':<24} {'runs':>4} {'aborted':>7} {'mean mm2':>10} {'min':>10} {'max':>10} {'vs open loop':>12}")
-    for r in rows:
-        ratio = "" if r["ratio"] != r["ratio"] else f"{r['ratio']:.2f}"
-        click.echo(f"{r['controller']:<24} {r['runs']:>4} {r['aborted']:>7} {r['mean']:>10.0f} {r['min']:>10.0f} "
-                   f"{r['max']:>10.0f} {ratio:>12}")
+    for r in table.to_dict("records"):
+        ratio = "" if r["ratio_open_loop"] != r["ratio_open_loop"] else f"{r['ratio_open_loop']:.2f}"
+        click.echo(f"{r['controller']:<24} {r['runs']:>4} {r['aborted']:>7} {r['mean_cost_mm2']:>10.0f} "
+                   f"{r['min_cost_mm2']:>10.0f} {r['max_cost_mm2']:>10.0f} {ratio:>12}")
 
 
 def execution_options(f):
@@ -237,7 +241,7 @@ def run(scenario_file, out, sets, resume, **opts) -> None:
                f"{len(tasks) - len(todo)} already complete, backend {options.backend} -> {exp_dir}", err=True)
     outcomes, failures = _execute([(s, exp_dir, tasks, base_seed)], options, opts,
                                   _hint("run", scenario_file, out, sets))
-    print_table(outcomes[0])
+    print_table(outcomes[0], [c.name for c in controllers])
     _report_outcomes(outcomes, failures)
 
 
@@ -301,7 +305,7 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
                f"backend {options.backend} -> {out}", err=True)
     hint = shlex.join(["grc", "sweep", scenario_file, "--out", str(out), "--resume"])
     outcomes, failures = _execute(specs, options, opts, hint)
-    for p, o in zip(pts, outcomes):
+    for p, o, (_, _, tasks, _) in zip(pts, outcomes, specs):
         click.echo(f"\n{p.name}")
-        print_table(o)
+        print_table(o, list(dict.fromkeys(t.controller.name for t in tasks)))
     _report_outcomes(outcomes, failures)

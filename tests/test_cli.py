@@ -123,3 +123,22 @@ def test_files_that_are_not_regular_are_refused_without_hanging(tmp_path, kind):
     assert r.returncode == 2, r.stderr
     assert r.stderr.count("\n") == 1 and ("regular" in r.stderr or "directory" in r.stderr), r.stderr
     assert not (tmp_path / "out").exists()
+
+
+def test_scenarios_show_explain_gives_every_key_a_value_and_description():
+    r = invoke("scenarios", "show", QUICK, "--explain")
+    assert r.exit_code == 0, r.output
+    lines = r.output.splitlines()
+    assert any(line.startswith("perception.influence = 0.01  # Metres") for line in lines)
+    assert any(line.startswith("experiment.controllers[1].lookahead = 0  #") for line in lines)
+    assert any(line.startswith("perturbations[0].by = 0.004  # How much narrower") for line in lines)
+    assert all("  # " in line for line in lines), [line for line in lines if "  # " not in line]
+
+
+def test_backend_choices_come_from_the_registry(monkeypatch):
+    from grc import backends
+    from grc.backends.sim.settings import SimSettings
+
+    monkeypatch.setitem(backends.REGISTRY, "toy", backends.Registration("x:Y", SimSettings))
+    r = CliRunner().invoke(main, ["run", QUICK, "--backend", "nope"])
+    assert r.exit_code == 2 and "toy" in r.output and "sim" in r.output

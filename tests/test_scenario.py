@@ -244,3 +244,32 @@ def test_star_shaped_polygons_are_simple(n, wobble, seed):
     angles = 2 * np.pi * (np.arange(n) + rng.uniform(0, 0.5, n)) / n
     r = 1.0 + rng.uniform(-wobble, wobble, n)
     assert not self_intersects(np.c_[r * np.cos(angles), r * np.sin(angles)])
+
+
+def _properties(node, path=""):
+    if isinstance(node, dict):
+        for k, v in (node.get("properties") or {}).items():
+            yield f"{path}.{k}", v
+            yield from _properties(v, f"{path}.{k}")
+        for key in ("items", "additionalProperties"):
+            if isinstance(node.get(key), dict):
+                yield from _properties(node[key], f"{path}[]")
+        for key in ("oneOf", "anyOf"):
+            for option in node.get(key) or []:
+                yield from _properties(option, path)
+
+
+def test_every_schema_property_has_a_description():
+    props = list(_properties(scenario_schema()))
+    assert len(props) > 120
+    missing = [p for p, v in props if not (isinstance(v, dict) and str(v.get("description", "")).strip())]
+    assert missing == []
+
+
+def test_field_docs_come_from_the_attributes_section():
+    from grc.core.settings import field_docs
+    from grc.core.world import Material
+
+    docs = field_docs(Material)
+    assert set(docs) == {"sensitivity", "deformability", "stiffness", "damping"}
+    assert "mm^2" in docs["sensitivity"]

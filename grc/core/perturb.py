@@ -32,12 +32,34 @@ _SIDE_AXIS = {"left": (0, -1.0), "right": (0, 1.0), "bottom": (1, -1.0), "top": 
 
 @dataclass(frozen=True)
 class Offset:
+    """Translate blocks (``op: offset``).
+
+    Attributes
+    ----------
+    blocks : list of str
+        Names of the blocks to move.
+    by : tuple of float
+        Translation ``[dx, dy]``, metres.
+    """
+
     blocks: tuple[str, ...]
     by: tuple[float, float]
 
 
 @dataclass(frozen=True)
 class Grow:
+    """Move one side of a block outwards (``op: grow``).
+
+    Attributes
+    ----------
+    block : str
+        Name of the block.
+    side : {"left", "right", "bottom", "top"}
+        Which side: the vertices at the block's extreme in that direction.
+    by : float
+        Distance the side moves outwards, metres (negative shrinks).
+    """
+
     block: str
     side: Side
     by: float
@@ -45,6 +67,18 @@ class Grow:
 
 @dataclass(frozen=True)
 class Narrow:
+    """Narrow the gap between two blocks and shift its centre (``op: narrow``).
+
+    Attributes
+    ----------
+    between : tuple of str
+        The two blocks either side of the gap.
+    by : float
+        How much narrower the gap gets, metres.
+    shift : float
+        Shift of the gap's centre along its axis, metres, towards the second block when positive.
+    """
+
     between: tuple[str, str]
     by: float
     shift: float = 0.0
@@ -55,6 +89,20 @@ class Narrow:
 
 @dataclass(frozen=True)
 class Jitter:
+    """Alter block shapes with seeded noise (``op: jitter``).
+
+    Attributes
+    ----------
+    blocks : list of str
+        Names of the blocks to alter.
+    amplitude : float
+        Largest vertex offset per axis, metres (>= 0).
+    seed : int
+        Seed of the offsets (the real world is reproducible).
+    vertices_per_edge : int
+        Each edge is subdivided into this many segments before the offsets, count (>= 1).
+    """
+
     blocks: tuple[str, ...]
     amplitude: float
     seed: int = 0
@@ -67,6 +115,16 @@ class Jitter:
 
 @dataclass(frozen=True)
 class Stiffness:
+    """Scale the physical stiffness of blocks (``op: stiffness``, sim only).
+
+    Attributes
+    ----------
+    blocks : list of str
+        Names of the blocks.
+    factor : float
+        Multiple of the block material's stiffness, dimensionless (> 0).
+    """
+
     blocks: tuple[str, ...]
     factor: float
 

@@ -11,6 +11,8 @@ loader prefixes the field path and names the file.
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import re
 import types
 import typing
 from collections.abc import Mapping
@@ -187,13 +189,71 @@ def type_schema(tp: Any) -> dict:
     return dict(simple.get(tp, {}))
 
 
+_SECTION = re.compile(r"^(\S.*)\n-{3,}\s*$", re.M)
+_ENTRY = re.compile(r"^(\w+(?:\s*,\s*\w+)*)\s*:(.*)$")
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Per-field descriptions (with units) of a settings dataclass, from the numpydoc
+    ``Attributes`` section of its docstring: the one place a field is documented, read
+    by the JSON Schema, ``grc scenarios show --explain`` and the docs.
+
+    Fields the section does not list fall back to the text of the docstring that
+    introduces them as ````name````: (the older inline style of the backends' settings).
+
+    >>> @dataclasses.dataclass
+    ... class Gains:
+    ...     '''Gains.
+    ...
+    ...     Attributes
+    ...     ----------
+    ...     alpha : float
+    ...         Bound, dimensionless.
+    ...     '''
+    ...     alpha: float = 0.5
+    >>> field_docs(Gains)
+    {'alpha': 'Bound, dimensionless.'}
+    """
+    doc = inspect.cleandoc(cls.__doc__ or "")
+    docs: dict[str, str] = {}
+    sections = list(_SECTION.finditer(doc))
+    for i, m in enumerate(sections):
+        if m.group(1).strip() != "Attributes":
+            continue
+        body = doc[m.end(): sections[i + 1].start() if i + 1 < len(sections) else len(doc)]
+        names: list[str] = []
+        for line in body.splitlines():
+            entry = _ENTRY.match(line)
+            if entry and not line.startswith((" ", "\t")):
+                names = [n.strip() for n in entry.group(1).split(",")]
+                for n in names:
+                    docs[n] = ""
+            elif names and line.strip():
+                for n in names:
+                    docs[n] = f"{docs[n]} {line.strip()}".strip()
+    text = " ".join(doc.split())
+    for f in dataclasses.fields(cls):
+        if docs.get(f.name):
+            continue
+        inline = re.search(rf"``{f.name}``[^.:]*?:\s*(.+?)(?=\s``\w+``[^.:]{{0,40}}?:\s|$)", text)
+        if inline:
+            docs[f.name] = inline.group(1).strip()[:400]
+            continue
+        sentence = re.search(rf"[^.]*``{f.name}``[^.]*(?:\.|$)", text)
+        if sentence:
+            docs[f.name] = sentence.group(0).strip()[:400]
+    return {k: v for k, v in docs.items() if v}
+
+
 def dataclass_schema(cls: type, overrides: dict | None = None, extra: dict | None = None) -> dict:
-    """Schema of a dataclass: its fields, their defaults, required ones, no other keys.
+    """Schema of a dataclass: its fields, their defaults, required ones, no other keys,
+    and each field's description (``field_docs``).
 
     ``overrides`` maps dotted field paths to schemas that replace the derived ones.
     """
     overrides = overrides or {}
     hints = typing.get_type_hints(cls)
+    docs = field_docs(cls)
     props: dict[str, Any] = dict(extra or {})
     required = []
     for f in dataclasses.fields(cls):
@@ -210,10 +270,12 @@ def dataclass_schema(cls: type, overrides: dict | None = None, extra: dict | Non
             s["default"] = list(f.default) if isinstance(f.default, tuple) else f.default
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             required.append(f.name)
+        if f.name in docs and "description" not in s:
+            s["description"] = docs[f.name]
         props[f.name] = s
     schema = {"type": "object", "properties": props, "additionalProperties": False}
     if cls.__doc__ and not cls.__doc__.startswith(cls.__name__ + "("):
-        schema["description"] = " ".join(cls.__doc__.split())
+        schema["description"] = " ".join(inspect.cleandoc(cls.__doc__).split("\n\n")[0].split())
     if required:
         schema["required"] = required
     return schema

@@ -11,23 +11,36 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from grc.core.geometry import coverage
+from grc.core.settings import require
 
 
 @dataclass(frozen=True)
 class Material:
-    """How a block behaves.
+    """How a block behaves (a scenario's ``materials.<name>`` section).
 
-    ``sensitivity``: the planner's cost weight per mm^2 of footprint overlap (>= 0).
-    ``deformability``: in ``[0, 1]``; 0 is rigid (impassable, no cost), above 0 the
-    block deforms and costs ``sensitivity`` per mm^2 of overlap.
-    ``stiffness``, ``damping``: the sim's spring stiffness and damping as multiples of
-    its calibrated foam (dimensionless, > 0).
+    Attributes
+    ----------
+    sensitivity : float
+        The planner's cost weight per mm^2 of footprint overlap, cost per mm^2 (>= 0).
+    deformability : float
+        In ``[0, 1]``, dimensionless; 0 is rigid (impassable, no cost), above 0 the
+        block deforms and costs ``sensitivity`` per mm^2 of overlap.
+    stiffness : float
+        The sim's spring stiffness as a multiple of its calibrated foam (dimensionless, > 0).
+    damping : float
+        The sim's spring damping as a multiple of its calibrated foam (dimensionless, > 0).
     """
 
     sensitivity: float = 1.0
     deformability: float = 1.0
     stiffness: float = 1.0
     damping: float = 1.0
+
+    def __post_init__(self):
+        require(self.sensitivity >= 0, "sensitivity", "must be >= 0")
+        require(0 <= self.deformability <= 1, "deformability", "must be in [0, 1] (0 = rigid)")
+        require(self.stiffness > 0, "stiffness", "must be > 0")
+        require(self.damping > 0, "damping", "must be > 0")
 
     @property
     def rigid(self) -> bool:

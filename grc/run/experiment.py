@@ -34,7 +34,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 
@@ -232,51 +232,19 @@ def run_jobs(jobs: list[Job], options: Options, executor: Executor | None,
         raise
 
 
-def iter_summaries(exp_dir: Path) -> Iterator[dict[str, Any]]:
-    from grc.logs import read_meta, read_summary
-
-    for p in sorted(exp_dir.glob("*/run-*.mcap")):
-        meta, summary = read_meta(p), read_summary(p)
-        if summary is not None:
-            yield {"controller": meta["controller"]["name"], "kind": meta["controller"]["kind"], **summary}
-
-
-def cost_table(exp_dir: Path, controllers: list[str]) -> list[dict[str, Any]]:
-    """Per controller: executions, aborted ones, and mean/min/max total cost over the
-    complete ones, with the mean's ratio to open loop's (as ``grc report`` counts them)."""
-    by: dict[str, list[dict[str, Any]]] = {}
-    for s in iter_summaries(exp_dir):
-        by.setdefault(s["controller"], []).append(s)
-    rows = []
-    for name in controllers + sorted(set(by) - set(controllers)):
-        runs = by.get(name, [])
-        if not runs:
-            continue
-        costs = np.array([r["total_cost"] for r in runs if r["status"] == "complete"], dtype=float)
-        stat = (lambda f: float(f(costs))) if len(costs) else (lambda f: float("nan"))
-        rows.append({"controller": name, "kind": runs[0]["kind"], "runs": len(runs),
-                     "aborted": len(runs) - len(costs), "mean": stat(np.mean), "min": stat(np.min),
-                     "max": stat(np.max)})
-    baseline = next((r["mean"] for r in rows if r["kind"] == "open_loop"), None)
-    for row in rows:
-        row["ratio"] = row["mean"] / baseline if baseline else float("nan")
-    return rows
-
-
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
 @dataclass
 class Outcome:
-    """What a ``run_experiment`` did: counts and the per-controller cost table."""
+    """What a ``run_experiment`` did: counts (the cost table is ``grc.report.summary_table``'s)."""
 
     exp_dir: Path
     total: int
     skipped: int
     completed: int = 0
     aborted: int = 0
-    table: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
     kept_aborted: list[Path] = field(default_factory=list)
 
@@ -371,7 +339,6 @@ def close_experiment(exp: Experiment, status: str) -> Outcome:
                      json.dumps(provenance(exp.scenario, exp.base_seed, exp.options, status, counts), indent=1))
     finally:
         exp.lock.release()
-    o.table = cost_table(exp.exp_dir, list(dict.fromkeys(t.controller.name for t in exp.tasks)))
     o.wall_s = time.perf_counter() - exp.t0
     return o
 

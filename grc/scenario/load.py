@@ -29,7 +29,7 @@ from grc.core.settings import FieldError, dataclass_schema, from_mapping, requir
 from grc.core.world import Block, Material, World, self_intersects
 from grc.scenario import limits
 from grc.scenario import overrides as _overrides
-from grc.scenario.spec import BackendSpec, MaterialSpec, Robot, Scenario, ScenarioSpec
+from grc.scenario.spec import BackendSpec, Robot, Scenario, ScenarioSpec
 
 
 class _StrictLoader(yaml.SafeLoader):
@@ -112,7 +112,7 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     materials = {}
     for name, m in spec.materials.items():
         require(isinstance(name, str), "materials", f"material names must be strings, got {name!r}")
-        materials[name] = Material(**vars(_settings(MaterialSpec, m, f"materials.{name}")))
+        materials[name] = _settings(Material, m, f"materials.{name}")
     names = [b.name for b in spec.blocks]
     for i, b in enumerate(spec.blocks):
         where = f"blocks[{i}]"
@@ -246,9 +246,9 @@ def json_schema(backends: Mapping[str, type]) -> dict:
         "backend": {"type": "object", "additionalProperties": False, "properties": {
             "name": {"enum": list(backends), "default": "sim", "description": "Which backend executes."},
             **{k: dataclass_schema(cls) for k, cls in backends.items()}}},
-        "materials": {"type": "object", "additionalProperties": dataclass_schema(MaterialSpec)},
+        "materials": {"type": "object", "additionalProperties": dataclass_schema(Material)},
         "perturbations": {"type": "array", "items": {"oneOf": [
-            {**dataclass_schema(cls, extra={"op": {"const": op}}), "required": ["op"]} for op, cls in perturb.OPS.items()
+            {**dataclass_schema(cls, extra={"op": {"const": op, "description": f"The perturbation: {op}."}}), "required": ["op"]} for op, cls in perturb.OPS.items()
         ]}},
     })
     schema["$schema"] = "https://json-schema.org/draft/2020-12/schema"

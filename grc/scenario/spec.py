@@ -19,12 +19,23 @@ from grc.core.world import World
 
 @dataclass(frozen=True)
 class CameraSpec:
-    """The top-down tracking camera.
+    """The top-down tracking camera (the scenario's ``camera:`` section).
 
-    ``px_per_mm``: resolution on the plane. ``noise_std``: Gaussian pixel noise, grey
-    levels (0-255) per channel. Colours are BGR, as OpenCV stores them.
-    ``noise_floor_frames``: frames of the undeformed scene taken before execution to
-    calibrate segmentation and the noise floor of the area measurement.
+    Attributes
+    ----------
+    px_per_mm : float
+        Resolution on the plane, pixels per mm (> 0).
+    noise_std : float
+        Gaussian pixel noise, grey levels (0-255) per channel (>= 0).
+    foam_bgr : tuple of int
+        Colour of the foam, BGR (as OpenCV stores it), 0-255 per channel.
+    robot_bgr : tuple of int
+        Colour of the robot, BGR, 0-255 per channel.
+    background_bgr : tuple of int
+        Colour of the background, BGR, 0-255 per channel.
+    noise_floor_frames : int
+        Frames of the undeformed scene taken before each execution to calibrate the
+        segmentation and the noise floor of the area measurement, count (>= 1).
     """
 
     px_per_mm: float = 1.0
@@ -67,9 +78,18 @@ class Robot:
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    """Lattice A* settings: ``headings`` per turn; Pareto weight ``w`` in [0, 1] between
-    path length (w = 0) and accumulated state cost (w = 1); ``heading_weight``: the length
-    of one heading step, in cells, in the edge metric."""
+    """Lattice A* settings (the scenario's ``planner:`` section).
+
+    Attributes
+    ----------
+    headings : int
+        Discrete headings per full turn, count (>= 1).
+    w : float
+        Pareto weight in [0, 1], dimensionless, between path length (w = 0) and
+        accumulated state cost (w = 1).
+    heading_weight : float
+        The length of one heading step in the edge metric, cells (> 0).
+    """
 
     headings: int = 16
     w: float = 0.5
@@ -83,7 +103,15 @@ class PlannerSettings:
 
 @dataclass(frozen=True)
 class Passage:
-    """A named region ``(x0, y0, x1, y1)`` in metres; path states inside it belong to it."""
+    """A named region of the map; path states inside it belong to it (for reports).
+
+    Attributes
+    ----------
+    name : str
+        Label of the passage in reports, e.g. ``passage 1``.
+    region : tuple of float
+        ``[x0, y0, x1, y1]``, metres, world frame, with x0 < x1 and y0 < y1.
+    """
 
     name: str
     region: tuple[float, float, float, float]
@@ -134,7 +162,17 @@ PAPER_FOOTPRINT = (
 
 @dataclass(frozen=True)
 class MapSpec:
-    """Map size and grid cell, metres."""
+    """Map size and grid cell (the scenario's ``map:`` section).
+
+    Attributes
+    ----------
+    width : float
+        Map width along x, metres; a whole number of cells.
+    height : float
+        Map height along y, metres; a whole number of cells.
+    cell : float
+        Grid cell edge, metres (the planner's lattice step).
+    """
 
     width: float
     height: float
@@ -150,22 +188,20 @@ class MapSpec:
 
 
 @dataclass(frozen=True)
-class MaterialSpec:
-    sensitivity: float = 1.0
-    deformability: float = 1.0
-    stiffness: float = 1.0
-    damping: float = 1.0
-
-    def __post_init__(self):
-        require(self.sensitivity >= 0, "sensitivity", "must be >= 0")
-        require(0 <= self.deformability <= 1, "deformability", "must be in [0, 1] (0 = rigid)")
-        require(self.stiffness > 0, "stiffness", "must be > 0")
-        require(self.damping > 0, "damping", "must be > 0")
-
-
-@dataclass(frozen=True)
 class BlockSpec:
-    """A block: ``rect: [x0, y0, width, height]`` or ``polygon: [[x, y], ...]``, metres."""
+    """A block of one material: a rectangle or a simple polygon.
+
+    Attributes
+    ----------
+    name : str
+        Unique label of the block (perturbations refer to it).
+    material : str
+        Name of a material of the ``materials`` section.
+    rect : tuple of float or None
+        ``[x0, y0, width, height]``, metres, world frame (give rect or polygon).
+    polygon : list of [x, y] or None
+        Vertices of a simple polygon, metres, world frame (give rect or polygon).
+    """
 
     name: str
     material: str = "foam"
@@ -186,6 +222,15 @@ class BlockSpec:
 
 @dataclass(frozen=True)
 class RobotSpec:
+    """The held rigid body (the scenario's ``robot:`` section).
+
+    Attributes
+    ----------
+    footprint : list of [x, y]
+        Vertices of a simple polygon, metres, robot frame; its origin is the reference
+        point whose pose the path gives (default: the paper's L).
+    """
+
     footprint: tuple[tuple[float, float], ...] = PAPER_FOOTPRINT
 
     def __post_init__(self):
@@ -195,6 +240,18 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class ExperimentSpec:
+    """The experiment (the scenario's ``experiment:`` section).
+
+    Attributes
+    ----------
+    runs : int
+        Executions per controller, count (>= 1).
+    seed : int
+        Base seed; run r of every controller uses the seed derived from (seed, r).
+    controllers : list of mapping
+        The controllers to compare, each a ``ControllerSpec`` mapping (name, kind, ...).
+    """
+
     runs: int = 10
     seed: int = 0
     controllers: tuple[dict, ...] = (
@@ -211,7 +268,44 @@ class ExperimentSpec:
 
 @dataclass(frozen=True)
 class ScenarioSpec:
-    """The whole file, as written (before perturbations are applied)."""
+    """The whole file, as written (before perturbations are applied).
+
+    Attributes
+    ----------
+    name : str
+        Scenario name: letters, digits and . _ + -; names the experiment folder.
+    map : mapping
+        Map size and grid cell, metres.
+    blocks : list of mapping
+        The foam blocks and rigid obstacles of the planner's model.
+    start : tuple of float
+        Start pose ``[x, y, theta]``, metres and radians, world frame.
+    goal : tuple of float
+        Goal pose ``[x, y, theta]``, metres and radians, world frame.
+    description : str
+        Free text shown by ``grc scenarios list``.
+    materials : mapping
+        Material name -> its properties (sensitivity, deformability, stiffness, damping).
+    robot : mapping
+        The held rigid body (its footprint polygon, metres).
+    planner : mapping
+        Lattice A* settings.
+    perturbations : list of mapping
+        How the real environment differs from the model, applied in order (``op`` names each).
+    passages : list of mapping
+        Named regions of the map (metres) that reports break costs down by.
+    camera : mapping
+        The top-down tracking camera.
+    perception : mapping
+        Segmentation, signed distance and gradient settings (``PerceptionSettings``).
+    backend : mapping
+        Which backend executes (``name``) and each backend's own section.
+    experiment : mapping
+        Runs, base seed and controllers.
+    overrides : mapping
+        The ``--set`` overrides (dotted path -> value) this resolved scenario was made
+        with; recorded by grc, not applied again when the file is read.
+    """
 
     name: str
     map: MapSpec
