@@ -271,3 +271,20 @@ def test_dask_executions_return_their_logs_to_the_client(tmp_path, monkeypatch):
 
     assert experiment._finish(Remote(), (summary, data), tasks[0]) == summary
     assert logs.read_summary(tasks[0].path)["status"] == "complete"
+
+
+def test_a_dask_scheduler_address_gets_the_logs_into_out(tmp_path, monkeypatch):
+    """Workers of a --scheduler cluster run in their own folder; a relative --out still
+    means the client's folder (the worker returns the bytes)."""
+    distributed = pytest.importorskip("distributed")
+    elsewhere, client = tmp_path / "worker-cwd", tmp_path / "client-cwd"
+    elsewhere.mkdir()
+    client.mkdir()
+    monkeypatch.chdir(elsewhere)  # the workers start here
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        monkeypatch.chdir(client)
+        r = grc("run", QUICK, "--out", "out", "--runs", "1", "--controller", "open-loop", "--camera-every", "0",
+                "--executor", "dask", "--scheduler", cluster.scheduler_address)
+    assert r.exit_code == 0, r.output
+    assert logs.read_summary(client / "out" / "quick" / "open-loop" / "run-000.mcap")["status"] == "complete"
+    assert not list(elsewhere.rglob("run-*.mcap"))
