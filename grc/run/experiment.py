@@ -3,18 +3,24 @@
 The fan-out is written against ``concurrent.futures.Executor``: inline for one worker,
 a process pool for several, or a Dask cluster (``distributed``, optional) beyond one
 machine. Every execution is a pure function of (scenario, plan, controller, seed), and
-seeds come from ``numpy.random.SeedSequence`` over (base seed, controller, repetition),
-so the logs are the same whatever runs them.
+seeds come from ``numpy.random.SeedSequence`` over (base seed, repetition) -- the same
+for every controller (common random numbers) -- so the logs are the same whatever runs
+them, and the controllers' run r can be compared pair by pair.
 
 Layout of an experiment folder ``<out>/<scenario>/``::
 
     scenario.yaml     the resolved scenario (every default filled in)
     plan.json         the plan, reused while the scenario's hash is unchanged
+    options.json      what it was started with (runs, controllers, seed...): --resume reuses it
     provenance.json   grc version, git commit, packages, host, seeds, status
+    grc.lock          while a grc process writes it (``PID host``)
     <controller>/run-NNN.mcap   one log per execution
+    <controller>/aborted-run-NNN-K.mcap   earlier aborted attempts, kept for the record
 
 A rerun of the same experiment resumes: complete logs are kept as they are, only the
-missing executions run (``.part`` files of killed runs are started afresh).
+missing and aborted executions run (``.part`` files of killed runs are started afresh).
+The folder's mechanics (lock, atomic writes, options) are in ``grc.run.folder``, the
+executors in ``grc.run.workers``.
 """
 
 from __future__ import annotations
@@ -25,16 +31,17 @@ import platform
 import subprocess
 import sys
 import time
-import zlib
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, wait
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable
 
 import numpy as np
 
 from grc import __version__
-from grc.run import stop
+from grc.run import stop, workers
+from grc.run.folder import Lock, Started, discard_partial, keep_aborted, log_status, make_dirs, write_atomic
+from grc.run.workers import make_executor  # noqa: F401  (the CLI's entry point to executors)
 from grc.core.control import ControllerSpec
 from grc.core.errors import UsageError
 from grc.plan import Plan, plan_scenario
@@ -62,14 +69,16 @@ class Options:
     backend_options: dict[str, Any] = field(default_factory=dict)
 
 
-def run_seed(base_seed: int, controller: str, run: int) -> int:
-    """The seed of one execution, from the base seed, controller name and repetition.
+def run_seed(base_seed: int, run: int) -> int:
+    """The seed of repetition ``run``, from the base seed and the repetition only.
 
-    >>> run_seed(0, "open-loop", 0) == run_seed(0, "open-loop", 0) != run_seed(0, "open-loop", 1)
+    Common random numbers: every controller's run ``r`` sees the same seed (the same
+    sensor noise, the same physics), so controllers compare pair by pair.
+
+    >>> run_seed(0, 0) == run_seed(0, 0) != run_seed(0, 1)
     True
     """
-    key = zlib.crc32(controller.encode("utf-8"))
-    return int(np.random.SeedSequence([base_seed, key, run]).generate_state(1, np.uint32)[0])
+    return int(np.random.SeedSequence([base_seed, run]).generate_state(1, np.uint32)[0])
 
 
 def experiment_dir(out: Path, scenario: Scenario) -> Path:
@@ -80,17 +89,15 @@ def tasks_for(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, 
     from grc.logs import run_path
 
     return [
-        Task(c, r, run_seed(base_seed, c.name, r), run_path(out, scenario.name, c.name, r))
+        Task(c, r, run_seed(base_seed, r), run_path(out, scenario.name, c.name, r))
         for c in controllers
         for r in range(runs)
     ]
 
 
 def pending(tasks: list[Task]) -> list[Task]:
-    """Tasks whose log is not complete yet."""
-    from grc.logs import is_complete
-
-    return [t for t in tasks if not is_complete(t.path)]
+    """Tasks whose log is not complete yet: missing, unfinished, or aborted (re-run)."""
+    return [t for t in tasks if log_status(t.path) != "complete"]
 
 
 # ---------------------------------------------------------------- the experiment folder
@@ -124,13 +131,6 @@ def cached_plan(exp_dir: Path, scenario: Scenario) -> Plan | None:
     except (OSError, ValueError, KeyError):
         pass
     return None
-
-
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text)
-    tmp.replace(path)
 
 
 def git_state() -> dict[str, Any]:
@@ -179,71 +179,49 @@ def provenance(scenario: Scenario, base_seed: int, options: Options, status: str
     }
 
 
-# ---------------------------------------------------------------- executors
+# ---------------------------------------------------------------- executing
 
 
-def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Executor | None:
-    """``None`` means run inline in this process (one worker, simplest to debug)."""
-    if kind == "dask":
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise UsageError("--executor dask needs the 'distributed' extra: pip install 'grc[distributed]'") from None
-        client = Client(scheduler) if scheduler else Client(LocalCluster(n_workers=workers, threads_per_worker=1,
-                                                                          processes=True, dashboard_address=None))
-        return _DaskExecutor(client)
-    if workers <= 1:
-        return None
-    import multiprocessing
+@dataclass(frozen=True)
+class Job:
+    """One task of one experiment (a sweep runs the jobs of many experiments together)."""
 
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=stop.install)
+    scenario: Scenario
+    plan: Plan
+    task: Task
 
 
-class _DaskExecutor(Executor):
-    """A Dask client as a ``concurrent.futures.Executor`` that also closes the client."""
-
-    def __init__(self, client):
-        self.client = client
-        self._inner = client.get_executor(pure=False)
-
-    def submit(self, fn, /, *args, **kwargs):
-        return self._inner.submit(fn, *args, **kwargs)
-
-    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False):
-        self._inner.shutdown(wait=wait)
-        cluster = getattr(self.client, "cluster", None)
-        self.client.close()
-        if cluster is not None:
-            cluster.close()
+def _finish(executor: Executor | None, result: Any, task: Task) -> dict[str, Any]:
+    """The summary of a finished execution; a worker that returned its log's bytes (Dask)
+    has them written here, under ``--out``."""
+    if isinstance(result, tuple):
+        summary, data = result
+        write_atomic(task.path, data)
+        return summary
+    return result
 
 
-def execute_task(scenario: Scenario, plan: Plan, task: Task, options: Options) -> dict[str, Any]:
-    """Run one execution and write its log; returns its summary. Runs in a worker."""
-    from grc.run.loop import execute_logged
-
-    return execute_logged(scenario, plan, task, options)
-
-
-def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Options, executor: Executor | None,
-              on_done: Callable[[Task, dict[str, Any]], None]) -> None:
-    """Execute ``tasks`` inline or on ``executor``, calling ``on_done`` as each finishes.
+def run_jobs(jobs: list[Job], options: Options, executor: Executor | None,
+             on_done: Callable[[Job, dict[str, Any]], None]) -> None:
+    """Execute ``jobs`` inline or on ``executor``, calling ``on_done`` as each finishes.
 
     A stop request (``grc.run.stop``) cancels what has not started; running executions stop
     at their next state, and ``KeyboardInterrupt`` is raised here.
     """
     if executor is None:
-        for t in tasks:
+        for j in jobs:
             stop.check()
-            on_done(t, execute_task(scenario, plan, t, options))
+            on_done(j, workers.execute_task(j.scenario, j.plan, j.task, options))
         return
-    futures: dict[Future, Task] = {executor.submit(execute_task, scenario, plan, t, options): t for t in tasks}
+    fn = workers.execute_returning_log if getattr(executor, "returns_logs", False) else workers.execute_task
+    futures: dict[Future, Job] = {executor.submit(fn, j.scenario, j.plan, j.task, options): j for j in jobs}
     waiting = set(futures)
     try:
         while waiting:
             done, waiting = wait(waiting, timeout=0.2, return_when=FIRST_COMPLETED)
             for f in done:
-                on_done(futures[f], f.result())
+                job = futures[f]
+                on_done(job, _finish(executor, f.result(), job.task))
             stop.check()
     except BaseException:
         for f in futures:
@@ -254,64 +232,21 @@ def run_tasks(scenario: Scenario, plan: Plan, tasks: list[Task], options: Option
         raise
 
 
-def discard_partial(exp_dir: Path) -> list[Path]:
-    """Remove ``.part`` logs left by an interrupted or killed run."""
-    removed = []
-    for p in exp_dir.glob("*/run-*.mcap.part"):
-        try:
-            p.unlink()
-            removed.append(p)
-        except OSError:
-            pass
-    return removed
-
-
-def iter_summaries(exp_dir: Path) -> Iterator[dict[str, Any]]:
-    from grc.logs import read_meta, read_summary
-
-    for p in sorted(exp_dir.glob("*/run-*.mcap")):
-        meta, summary = read_meta(p), read_summary(p)
-        if summary is not None:
-            yield {"controller": meta["controller"]["name"], "kind": meta["controller"]["kind"], **summary}
-
-
-def cost_table(exp_dir: Path, controllers: list[str]) -> list[dict[str, Any]]:
-    """Per controller: executions, aborted ones, and mean/min/max total cost over the
-    complete ones, with the mean's ratio to open loop's (as ``grc report`` counts them)."""
-    by: dict[str, list[dict[str, Any]]] = {}
-    for s in iter_summaries(exp_dir):
-        by.setdefault(s["controller"], []).append(s)
-    rows = []
-    for name in controllers + sorted(set(by) - set(controllers)):
-        runs = by.get(name, [])
-        if not runs:
-            continue
-        costs = np.array([r["total_cost"] for r in runs if r["status"] == "complete"], dtype=float)
-        stat = (lambda f: float(f(costs))) if len(costs) else (lambda f: float("nan"))
-        rows.append({"controller": name, "kind": runs[0]["kind"], "runs": len(runs),
-                     "aborted": len(runs) - len(costs), "mean": stat(np.mean), "min": stat(np.min),
-                     "max": stat(np.max)})
-    baseline = next((r["mean"] for r in rows if r["kind"] == "open_loop"), None)
-    for row in rows:
-        row["ratio"] = row["mean"] / baseline if baseline else float("nan")
-    return rows
-
-
 def default_workers() -> int:
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
 
 
 @dataclass
 class Outcome:
-    """What a ``run_experiment`` did: counts and the per-controller cost table."""
+    """What a ``run_experiment`` did: counts (the cost table is ``grc.report.summary_table``'s)."""
 
     exp_dir: Path
     total: int
     skipped: int
     completed: int = 0
     aborted: int = 0
-    table: list[dict[str, Any]] = field(default_factory=list)
     wall_s: float = 0.0
+    kept_aborted: list[Path] = field(default_factory=list)
 
 
 def prepare(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ...] | None = None,
@@ -322,43 +257,125 @@ def prepare(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ..
     check_compatible(exp_dir, scenario, base_seed)
     controllers = controllers if controllers is not None else scenario.controllers
     runs = scenario.runs if runs is None else runs
+    from grc.scenario.limits import MAX_EXECUTIONS, MAX_RUNS
+
+    if runs > MAX_RUNS or runs * len(controllers) > MAX_EXECUTIONS:
+        raise UsageError(f"--runs {runs} x {len(controllers)} controllers is more than the limits "
+                         f"({MAX_RUNS} runs, {MAX_EXECUTIONS} executions; grc.scenario.limits)")
     return exp_dir, tasks_for(scenario, out, controllers, runs, base_seed)
 
 
-def run_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
-                   executor: Executor | None = None, on_done: Callable[[Task, dict[str, Any]], None] | None = None,
-                   plan: Plan | None = None) -> Outcome:
-    """Plan (or reuse the plan), then execute the tasks whose logs are not complete."""
+@dataclass
+class Experiment:
+    """An open experiment folder (locked, headers written), while its tasks execute."""
+
+    scenario: Scenario
+    exp_dir: Path
+    tasks: list[Task]
+    options: Options
+    base_seed: int
+    plan: Plan
+    lock: Lock
+    outcome: Outcome
+    t0: float = field(default_factory=time.perf_counter)
+
+    def jobs(self) -> list[Job]:
+        return [Job(self.scenario, self.plan, t) for t in pending(self.tasks)]
+
+    def record(self, summary: dict[str, Any]) -> None:
+        if summary.get("status") == "complete":
+            self.outcome.completed += 1
+        else:
+            self.outcome.aborted += 1
+
+
+def started_with(tasks: list[Task], options: Options, base_seed: int) -> Started:
+    """The options record of an experiment made of ``tasks``."""
+    runs = max((t.run for t in tasks), default=-1) + 1
+    return Started(runs=runs, controllers=tuple(dict.fromkeys(t.controller.name for t in tasks)), seed=base_seed,
+                   camera_every=options.camera_every, timeout=options.timeout, backend=options.backend,
+                   backend_options=dict(options.backend_options))
+
+
+def open_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
+                    plan: Plan | None = None) -> Experiment:
+    """Plan (or reuse the plan), take the folder's lock and write its headers.
+
+    Planning comes first: a scenario that cannot be planned leaves no folder. Aborted
+    logs of earlier attempts are moved aside (``aborted-run-NNN-K.mcap``) to run again.
+    """
     import yaml
 
-    t0 = time.perf_counter()
-    todo = pending(tasks)
-    outcome = Outcome(exp_dir, total=len(tasks), skipped=len(tasks) - len(todo))
-    # Plan before writing anything: a scenario that cannot be planned leaves no folder.
     plan = plan or cached_plan(exp_dir, scenario) or plan_scenario(scenario)
-    exp_dir.mkdir(parents=True, exist_ok=True)
-    write_atomic(exp_dir / "scenario.yaml", yaml.safe_dump(scenario.resolved, sort_keys=False))
-    write_atomic(exp_dir / "plan.json", json.dumps({**plan.to_json(), "scenario_sha256": scenario.sha256}, indent=1))
-    discard_partial(exp_dir)
-    counts = {"total": len(tasks), "complete": outcome.skipped}
-    write_atomic(exp_dir / "provenance.json", json.dumps(provenance(scenario, base_seed, options, "running", counts), indent=1))
-
-    def done(task: Task, summary: dict[str, Any]) -> None:
-        if summary.get("status") == "complete":
-            outcome.completed += 1
-        else:
-            outcome.aborted += 1
-        if on_done is not None:
-            on_done(task, summary)
-
-    status = "interrupted"
+    make_dirs(exp_dir)
+    lock = Lock(exp_dir).acquire()
     try:
-        run_tasks(scenario, plan, todo, options, executor, done)
-        status = "complete" if outcome.aborted == 0 else "failed"
-    finally:
+        todo = pending(tasks)
+        outcome = Outcome(exp_dir, total=len(tasks), skipped=len(tasks) - len(todo))
+        write_atomic(exp_dir / "scenario.yaml", yaml.safe_dump(scenario.resolved, sort_keys=False))
+        write_atomic(exp_dir / "plan.json", json.dumps({**plan.to_json(), "scenario_sha256": scenario.sha256},
+                                                        indent=1))
+        started_with(tasks, options, base_seed).save(exp_dir)
         discard_partial(exp_dir)
-        counts = {"total": len(tasks), "complete": outcome.skipped + outcome.completed, "aborted": outcome.aborted}
-        write_atomic(exp_dir / "provenance.json", json.dumps(provenance(scenario, base_seed, options, status, counts), indent=1))
-    outcome.table = cost_table(exp_dir, list(dict.fromkeys(t.controller.name for t in tasks)))
-    outcome.wall_s = time.perf_counter() - t0
-    return outcome
+        for t in todo:
+            if log_status(t.path) == "aborted":
+                outcome.kept_aborted.append(keep_aborted(t.path))
+        counts = {"total": len(tasks), "complete": outcome.skipped}
+        write_atomic(exp_dir / "provenance.json",
+                     json.dumps(provenance(scenario, base_seed, options, "running", counts), indent=1))
+    except BaseException:
+        lock.release()
+        raise
+    return Experiment(scenario, exp_dir, tasks, options, base_seed, plan, lock, outcome)
+
+
+def close_experiment(exp: Experiment, status: str) -> Outcome:
+    """Write the final provenance and release the lock (also after an interruption)."""
+    o = exp.outcome
+    try:
+        discard_partial(exp.exp_dir)
+        counts = {"total": len(exp.tasks), "complete": o.skipped + o.completed, "aborted": o.aborted}
+        write_atomic(exp.exp_dir / "provenance.json",
+                     json.dumps(provenance(exp.scenario, exp.base_seed, exp.options, status, counts), indent=1))
+    finally:
+        exp.lock.release()
+    o.wall_s = time.perf_counter() - exp.t0
+    return o
+
+
+def run_experiments(specs: list[tuple[Scenario, Path, list[Task], int]], options: Options, *,
+                    executor: Executor | None = None,
+                    on_done: Callable[[Task, dict[str, Any]], None] | None = None) -> list[Outcome]:
+    """Run several experiments (a sweep's points) as one pool of executions.
+
+    ``specs``: (scenario, experiment folder, tasks, base seed) per experiment. Every
+    scenario is planned before any folder is written; then each folder is locked and
+    its headers written, the pending executions of all run together on ``executor``,
+    and each folder's provenance is finished (also when interrupted).
+    """
+    plans = [cached_plan(d, s) or plan_scenario(s) for s, d, _, _ in specs]
+    opened: list[Experiment] = []
+    interrupted = True
+    try:
+        for (s, d, tasks, seed), plan in zip(specs, plans):
+            opened.append(open_experiment(s, d, tasks, options, base_seed=seed, plan=plan))
+        owner = {t.path: exp for exp in opened for t in exp.tasks}
+
+        def done(job: Job, summary: dict[str, Any]) -> None:
+            owner[job.task.path].record(summary)
+            if on_done is not None:
+                on_done(job.task, summary)
+
+        run_jobs([j for exp in opened for j in exp.jobs()], options, executor, done)
+        interrupted = False
+    finally:
+        outcomes = [close_experiment(e, "interrupted" if interrupted else
+                                     "complete" if e.outcome.aborted == 0 else "failed") for e in opened]
+    return outcomes
+
+
+def run_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], options: Options, *, base_seed: int,
+                   executor: Executor | None = None,
+                   on_done: Callable[[Task, dict[str, Any]], None] | None = None) -> Outcome:
+    """Plan (or reuse the plan), then execute the tasks whose logs are not complete."""
+    return run_experiments([(scenario, exp_dir, tasks, base_seed)], options, executor=executor, on_done=on_done)[0]
