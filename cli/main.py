@@ -8,7 +8,6 @@ need them, so ``grc --help`` answers fast.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import sys
 from pathlib import Path

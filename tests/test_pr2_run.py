@@ -58,7 +58,10 @@ def test_pr2_backend_over_simulated_pr2_matches_sim_backend(pr2_scenario, tmp_pa
         assert len(over_ros.steps) == len(direct.steps)
         # The same seed drives both sims, but the PR2 path draws its random numbers in
         # another order (extra frames, lifted reset), so agreement is statistical:
-        # within 10% of total cost and 3 mm of every reached position.
+        # within 10% of total cost, and open loop within 3 mm of every reached position (the
+        # actuator noise, 0.5 mm std). GRC feeds the differing noise back through its
+        # corrections (each up to alpha x 5 mm = 10 mm), so its paths agree to 6 mm (seen: 4.4).
         assert over_ros.summary["total_cost"] == pytest.approx(direct.summary["total_cost"], rel=0.10)
+        tolerance = 3e-3 if controller == "open-loop" else 6e-3
         for a, b in zip(over_ros.steps, direct.steps):
-            assert abs(a["reached"][0] - b["reached"][0]) < 3e-3 and abs(a["reached"][1] - b["reached"][1]) < 3e-3
+            assert abs(a["reached"][0] - b["reached"][0]) < tolerance and abs(a["reached"][1] - b["reached"][1]) < tolerance
