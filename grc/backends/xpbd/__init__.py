@@ -1,0 +1,76 @@
+"""A foam model that can be crushed: 2-D XPBD triangle meshes pushed by a kinematic robot.
+
+Why
+---
+The pymunk particle lattice of ``grc.backends.sim`` tunnels and folds beyond about 20 mm
+of intrusion. Here each block is a triangle mesh of about 10 mm solved by XPBD (Macklin,
+Mueller and Chentanez 2016): constraints projected Gauss-Seidel with compliance, so
+stiff foam needs no tiny time step, contact is a position projection (nothing
+tunnels), and a floor on each triangle's area keeps deep pushes from inverting it.
+Measured basis: ``deep-foam.md`` (research notes of the project).
+
+Units
+-----
+Inside: mm, kg, s (forces kg mm / s^2 = 1e-3 N, stresses kg / (mm s^2) = 1e3 Pa, so a
+Young's modulus in Pa converts as ``E_mm = 1e-3 E_Pa``). Poses ``[x mm, y mm, theta rad]``.
+``reaction_force()`` reports N, ``energy()`` J.
+
+The model
+---------
+- Material (``constraints``): fixed-corotated, plane stress, per triangle a deviatoric
+  constraint ``|F - R|`` with compliance ``1 / (2 mu V)`` and an area constraint
+  ``det F - 1`` with compliance ``1 / (lam V)``; ``mu = E / (2 (1 + nu))``, ``lam = E nu /
+  (1 - nu^2)`` (plane stress: the block's top is free, so its in-plane modulus under
+  uniaxial stress is exactly ``E``), ``V`` = rest area x block height (50 mm). A hard
+  floor ``det F >= 0.25`` models densification and prevents inversion; it moves only
+  vertices the robot does not hold, so a triangle wrapped round a robot corner opens
+  instead of fighting the contact.
+- Mass scaling (``XpbdSettings.kh``): the foam is moved quasi-statically, so its
+  inertia is a numerical device. The density is chosen so an elastic wave crosses
+  ``kh = 0.35`` of an element per substep: ``rho = (E / (1 - nu^2)) h^2 / (kh^2 dx^2)``.
+  With the real 30 kg/m^3 the solver is far from converged in 3 iterations: forces
+  come out 2.5x high and triangles invert (deep-foam.md).
+- Contact (``contact``), inside every iteration so nothing tunnels: vertices inside the
+  robot polygon go to its nearest edge, with Coulomb friction against the robot's own
+  motion (translation and rotation); the robot's convex corners push the nearest
+  boundary edge of a block they enter (within 6 mm, under half an element), so a corner
+  cannot slip between surface vertices; boundary vertices of one block inside another
+  are pushed out through the nearest edge (squeezed neighbours touch).
+- The glue (``FoamMaterial.glue``): the real blocks are glued to an acrylic sheet, so
+  they compress but do not shift, and spring back. Each vertex has a zero-length
+  tether to its rest position, a foundation of stiffness ``glue * mu / H`` per mm^2 of
+  footprint. Its scale: a layer of height ``H`` glued at its base and sheared with a
+  free top has a parabolic displacement profile whose mean is held by ``3 mu / H`` per
+  unit area (the thin-layer limit); our blocks are not thin (80 mm wide, 50 mm high,
+  pushed over their full height), so the profile is flatter and the default is
+  ``glue = 1``: it adds about 20 % to a full-width push at 10 mm and makes a dent
+  recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
+  (friction holds a dent where it is). ``glue = 3`` also works for pushes but left
+  blocks interlocked in the 10 mm gap test.
+- Table friction (``FoamMaterial.table_friction``): kinetic Coulomb friction with the
+  table on the foam's *real* weight (``density``, 30 kg/m^3), applied as a velocity
+  change of the mass-scaled vertices. It is physically tiny (0.1 N for a whole block
+  against tens of N of contact) and cannot hold a dent (it only brakes motion), so it
+  does not compete with the glue. Plowing, foam carried ahead of a flat front rather
+  than jumping round it, comes from contact inside every iteration with robot-foam
+  friction and the glue.
+- Motion: per substep of ``h = 20 ms`` the robot moves at most 1 mm (any point, so
+  turning counts), 3 iterations plus 2 untangling passes (floor and contact only);
+  after each move 5 substeps with the robot still; velocity damping 0.1 per substep.
+- Only blocks near the robot's swept disc, not yet back at rest, or touching those
+  are simulated; a block away from the robot within 0.02 mm of rest is put exactly at
+  rest and sleeps.
+
+numba
+-----
+Hot loops are ``@numba.njit(cache=True)``. The cache is per module: a change to a kernel
+in ``contact.py`` or ``constraints.py`` is not seen by a cached caller in
+``solver.py`` (numba does not track cross-module dependencies); delete
+``__pycache__`` after editing kernels. Set ``NUMBA_CACHE_DIR`` to a writable folder
+where the package folder is read-only.
+"""
+
+from grc.backends.xpbd.mesh import BlockMesh, Mesh, build_mesh, mesh_block
+from grc.backends.xpbd.solver import FoamMaterial, XpbdFoam, XpbdSettings
+
+__all__ = ["BlockMesh", "FoamMaterial", "Mesh", "XpbdFoam", "XpbdSettings", "build_mesh", "mesh_block"]

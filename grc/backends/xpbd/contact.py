@@ -1,0 +1,252 @@
+"""Contact of the XPBD foam (numba kernels), millimetres; run inside every iteration.
+
+- Robot polygon vs vertices: a vertex inside the (kinematic, possibly non-convex)
+  robot polygon is moved to the nearest point of its outline, with Coulomb friction
+  against the robot's own motion over the substep (Macklin et al. 2014's position-level
+  friction: static when the tangential slip is below ``mu`` times the normal
+  correction, else the slip is cut by that much).
+- Robot convex corners vs block boundary edges: a corner inside a block, within
+  ``depth`` of its outline, pushes the nearest boundary edge out of the way, so a
+  corner cannot slip between two surface vertices (vertex tests alone would miss it).
+- Block vs block: a boundary vertex of one block inside another block's outline is
+  pushed out through the nearest edge, the correction shared by inverse mass between
+  the vertex and the edge's two vertices, so squeezed neighbours touch instead of
+  interpenetrating.
+
+Polygons and loops are counter-clockwise, so an edge ``a -> b`` has its outward
+normal on its right: ``(e_y, -e_x) / |e|``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# Vertices are put this far outside the robot (mm): a vertex left exactly on an edge
+# would test inside or outside by round-off.
+SKIN = 1e-3
+
+
+@numba.njit(cache=True)
+def transform(local, pose, out):
+    """``out = R(pose[2]) local + pose[:2]`` for ``local (k, 2)``."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    for i in range(local.shape[0]):
+        out[i, 0] = c * local[i, 0] - s * local[i, 1] + pose[0]
+        out[i, 1] = s * local[i, 0] + c * local[i, 1] + pose[1]
+
+
+@numba.njit(cache=True)
+def in_polygon(px, py, poly):
+    """Crossing-number point-in-polygon for ``poly (k, 2)``."""
+    k = poly.shape[0]
+    inside = False
+    j = k - 1
+    for i in range(k):
+        ay, by = poly[j, 1], poly[i, 1]
+        if (ay > py) != (by > py):
+            xc = poly[j, 0] + (py - ay) * (poly[i, 0] - poly[j, 0]) / (by - ay)
+            if px < xc:
+                inside = not inside
+        j = i
+    return inside
+
+
+@numba.njit(cache=True)
+def in_loop(px, py, x, idx, start, stop):
+    """Point-in-polygon for the loop ``x[idx[start:stop]]``."""
+    inside = False
+    j = idx[stop - 1]
+    for k in range(start, stop):
+        i = idx[k]
+        ay, by = x[j, 1], x[i, 1]
+        if (ay > py) != (by > py):
+            xc = x[j, 0] + (py - ay) * (x[i, 0] - x[j, 0]) / (by - ay)
+            if px < xc:
+                inside = not inside
+        j = i
+    return inside
+
+
+@numba.njit(cache=True)
+def nearest_on_polygon(px, py, poly):
+    """Nearest outline point of ``poly (k, 2)`` to ``(px, py)``: ``(qx, qy, dist, edge)``
+    (edge ``e`` runs from vertex ``e`` to ``e + 1``)."""
+    k = poly.shape[0]
+    best, bx, by, be = 1e300, 0.0, 0.0, 0
+    for e in range(k):
+        ax, ay = poly[e, 0], poly[e, 1]
+        ex, ey = poly[(e + 1) % k, 0] - ax, poly[(e + 1) % k, 1] - ay
+        ll = ex * ex + ey * ey
+        t = ((px - ax) * ex + (py - ay) * ey) / ll if ll > 0.0 else 0.0
+        t = min(1.0, max(0.0, t))
+        qx, qy = ax + t * ex, ay + t * ey
+        d2 = (px - qx) ** 2 + (py - qy) ** 2
+        if d2 < best:
+            best, bx, by, be = d2, qx, qy, e
+    return bx, by, math.sqrt(best), be
+
+
+@numba.njit(cache=True)
+def nearest_on_loop(px, py, x, idx, start, stop):
+    """Nearest edge of the loop ``x[idx[start:stop]]``: ``(dist, t, k)``: the edge from
+    ``idx[k]`` to the next loop vertex, ``t`` in [0, 1] along it."""
+    best, bt, bk = 1e300, 0.0, start
+    for k in range(start, stop):
+        i = idx[k]
+        j = idx[k + 1] if k + 1 < stop else idx[start]
+        ax, ay = x[i, 0], x[i, 1]
+        ex, ey = x[j, 0] - ax, x[j, 1] - ay
+        ll = ex * ex + ey * ey
+        t = ((px - ax) * ex + (py - ay) * ey) / ll if ll > 0.0 else 0.0
+        t = min(1.0, max(0.0, t))
+        d2 = (px - ax - t * ex) ** 2 + (py - ay - t * ey) ** 2
+        if d2 < best:
+            best, bt, bk = d2, t, k
+    return math.sqrt(best), bt, bk
+
+
+@numba.njit(cache=True)
+def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, force, held):
+    """Push active vertices out of the robot polygon ``robot (k, 2)`` (world, at
+    ``pose``), with Coulomb friction ``friction[i]`` against the robot's motion since
+    ``pose_prev``; sets ``held[i] = True`` for each vertex moved. Adds ``mass * correction`` to ``force[0:2]`` (kg mm; the caller
+    divides by ``h^2``) and the torque about the robot's origin to ``force[2]``."""
+    lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+    for e in range(robot.shape[0]):
+        lox, loy = min(lox, robot[e, 0]), min(loy, robot[e, 1])
+        hix, hiy = max(hix, robot[e, 0]), max(hiy, robot[e, 1])
+    k = robot.shape[0]
+    c1, s1 = math.cos(pose[2]), math.sin(pose[2])
+    c0, s0 = math.cos(pose_prev[2]), math.sin(pose_prev[2])
+    for n in range(active.shape[0]):
+        i = active[n]
+        px, py = x[i, 0], x[i, 1]
+        if w[i] == 0.0 or px < lox or px > hix or py < loy or py > hiy:
+            continue
+        if not in_polygon(px, py, robot):
+            continue
+        qx, qy, dn, e = nearest_on_polygon(px, py, robot)
+        ex, ey = robot[(e + 1) % k, 0] - robot[e, 0], robot[(e + 1) % k, 1] - robot[e, 1]
+        le = math.sqrt(ex * ex + ey * ey)
+        nx, ny = ey / le, -ex / le
+        qx, qy = qx + SKIN * nx, qy + SKIN * ny
+        x[i, 0], x[i, 1] = qx, qy
+        # Where the robot's material point now at q was at the start of the substep.
+        lx = c1 * (qx - pose[0]) + s1 * (qy - pose[1])
+        ly = -s1 * (qx - pose[0]) + c1 * (qy - pose[1])
+        q0x = c0 * lx - s0 * ly + pose_prev[0]
+        q0y = s0 * lx + c0 * ly + pose_prev[1]
+        rx = (qx - xp[i, 0]) - (qx - q0x)
+        ry = (qy - xp[i, 1]) - (qy - q0y)
+        rn = rx * nx + ry * ny
+        tx, ty = rx - rn * nx, ry - rn * ny
+        lt = math.sqrt(tx * tx + ty * ty)
+        if lt > 0.0:
+            cut = 1.0 if lt <= friction[i] * dn else friction[i] * dn / lt
+            x[i, 0] -= cut * tx
+            x[i, 1] -= cut * ty
+        dx, dy = x[i, 0] - px, x[i, 1] - py
+        x[i, 0], x[i, 1] = px, py
+        _shift(x, mass, i, dx, dy, qx, qy, pose, force)
+        held[i] = True
+
+
+@numba.njit(cache=True)
+def robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, depth, pose, force, held):
+    """Convex robot ``corners (c, 2)`` (world) push the nearest boundary edge of any
+    active block (``blocks``) they are inside, when within ``depth`` of it (and mark
+    the edge's vertices ``held``). ``box``
+    ``(b, 4)``: each block's current ``lo_x, lo_y, hi_x, hi_y``."""
+    for c in range(corners.shape[0]):
+        px, py = corners[c, 0], corners[c, 1]
+        for m in range(blocks.shape[0]):
+            b = blocks[m]
+            if px < box[b, 0] or px > box[b, 2] or py < box[b, 1] or py > box[b, 3]:
+                continue
+            s0, s1 = loop_ptr[b], loop_ptr[b + 1]
+            if not in_loop(px, py, x, loop_idx, s0, s1):
+                continue
+            d, t, k = nearest_on_loop(px, py, x, loop_idx, s0, s1)
+            if d > depth:
+                continue
+            ia = loop_idx[k]
+            ib = loop_idx[k + 1] if k + 1 < s1 else loop_idx[s0]
+            ex, ey = x[ib, 0] - x[ia, 0], x[ib, 1] - x[ia, 1]
+            le = math.sqrt(ex * ex + ey * ey)
+            if le <= 0.0:
+                continue
+            nx, ny = ey / le, -ex / le
+            s = nx * (px - x[ia, 0] - t * ex) + ny * (py - x[ia, 1] - t * ey)  # < 0 inside
+            if s >= 0.0:
+                continue
+            den = w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
+            if den <= 0.0:
+                continue
+            g = s / den
+            _shift(x, mass, ia, w[ia] * (1.0 - t) * g * nx, w[ia] * (1.0 - t) * g * ny, px, py, pose, force)
+            _shift(x, mass, ib, w[ib] * t * g * nx, w[ib] * t * g * ny, px, py, pose, force)
+            held[ia] = True
+            held[ib] = True
+
+
+@numba.njit(cache=True)
+def _shift(x, mass, i, dx, dy, px, py, pose, force):
+    """Move vertex ``i`` by ``(dx, dy)`` on behalf of the robot touching it at ``(px, py)``."""
+    x[i, 0] += dx
+    x[i, 1] += dy
+    force[0] += mass[i] * dx
+    force[1] += mass[i] * dy
+    force[2] += mass[i] * ((px - pose[0]) * dy - (py - pose[1]) * dx)
+
+
+@numba.njit(cache=True)
+def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
+    """Block-vs-block contact for each ``pairs (p, 2)`` of blocks: boundary vertices of
+    either inside the other's outline are pushed out through the nearest edge."""
+    for p in range(pairs.shape[0]):
+        for side in range(2):
+            a, b = pairs[p, side], pairs[p, 1 - side]
+            s0, s1 = loop_ptr[b], loop_ptr[b + 1]
+            for k in range(loop_ptr[a], loop_ptr[a + 1]):
+                i = loop_idx[k]
+                px, py = x[i, 0], x[i, 1]
+                if px < box[b, 0] or px > box[b, 2] or py < box[b, 1] or py > box[b, 3]:
+                    continue
+                if not in_loop(px, py, x, loop_idx, s0, s1):
+                    continue
+                d, t, e = nearest_on_loop(px, py, x, loop_idx, s0, s1)
+                ia = loop_idx[e]
+                ib = loop_idx[e + 1] if e + 1 < s1 else loop_idx[s0]
+                ex, ey = x[ib, 0] - x[ia, 0], x[ib, 1] - x[ia, 1]
+                le = math.sqrt(ex * ex + ey * ey)
+                if le <= 0.0:
+                    continue
+                nx, ny = ey / le, -ex / le
+                s = nx * (px - x[ia, 0] - t * ex) + ny * (py - x[ia, 1] - t * ey)
+                if s >= 0.0:
+                    continue
+                den = w[i] + w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
+                if den <= 0.0:
+                    continue
+                g = -s / den
+                x[i, 0] += w[i] * g * nx
+                x[i, 1] += w[i] * g * ny
+                x[ia, 0] -= w[ia] * (1.0 - t) * g * nx
+                x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
+                x[ib, 0] -= w[ib] * t * g * nx
+                x[ib, 1] -= w[ib] * t * g * ny
+
+
+def convex_corners(polygon: np.ndarray) -> np.ndarray:
+    """Indices of the convex vertices of a counter-clockwise polygon ``(k, 2)``.
+
+    >>> L = np.array([[0, 0], [2, 0], [2, 2], [1, 2], [1, 1], [0, 1]], dtype=float)
+    >>> convex_corners(L).tolist()
+    [0, 1, 2, 3, 5]
+    """
+    a, b, c = np.roll(polygon, 1, axis=0), polygon, np.roll(polygon, -1, axis=0)
+    cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
+    return np.flatnonzero(cross > 0)

@@ -1,0 +1,423 @@
+"""The XPBD foam engine: ``XpbdFoam`` (the sim backend's engine contract), mm, kg, s.
+
+``reset(start) -> s``, ``pose() -> [x mm, y mm, theta rad]``, ``positions() -> (n, 2) mm``,
+``move(goal mm, turn rad, steps) -> s``, as ``grc.backends.sim``'s ``_PymunkFoam`` and
+``_QuasiStaticFoam``; plus ``reaction_force()``, ``energy()``, ``displaced_area()``,
+``outlines()``, ``signed_areas()`` for checks and the camera.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numba
+import numpy as np
+
+from grc.backends.xpbd import constraints as cons
+from grc.backends.xpbd import contact
+from grc.backends.xpbd.mesh import build_mesh, ccw, signed_area, triangle_areas
+from grc.errors import BackendError
+
+G_MM = 9810.0  # gravity, mm / s^2
+
+
+@dataclass(frozen=True)
+class FoamMaterial:
+    """One block's foam.
+
+    ``youngs_modulus``: E, Pa (30 kPa: the soft polyurethane foam of the test bed).
+    ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
+    per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
+    Coulomb coefficient foam-table (on the simulated, mass-scaled weight; a drag that
+    stops free sliding, see the package docstring). ``glue``: the glue's foundation
+    stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
+    not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
+    force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
+    """
+
+    youngs_modulus: float = 30e3
+    poisson_ratio: float = 0.3
+    damping: float = 0.1
+    friction: float = 0.3
+    table_friction: float = 0.5
+    glue: float = 1.0
+    density: float = 30.0
+
+
+@dataclass(frozen=True)
+class XpbdSettings:
+    """Solver settings.
+
+    ``spacing``: mesh size, mm. ``height``: block height, mm. ``dt``: substep, s.
+    ``max_travel``: largest robot travel per substep (any point of the robot), mm.
+    ``iterations``: solver iterations per substep. ``untangle``: extra passes of only
+    the det floor and contact after them (opens triangles wrapped round robot
+    corners). ``settle_steps``: substeps with the
+    robot still after each move. ``kh``: mass scaling (see package docstring): a wave
+    crosses ``kh`` of an element per substep. ``j_min``: the floor on ``det F``.
+    ``corner_depth``: how deep a robot corner may be inside a block and still push its
+    boundary edge (under half an element), mm. ``active_margin``: blocks within this of
+    the robot's swept disc are simulated, mm. ``rest_tolerance``: a block far from the
+    robot whose vertices are all within this of rest (and slower than
+    ``rest_tolerance`` per substep) is put exactly at rest and no longer simulated, mm.
+    ``max_displacement``: a vertex further from rest than this stops the engine, mm.
+    """
+
+    spacing: float = 10.0
+    height: float = 50.0
+    dt: float = 0.02
+    max_travel: float = 1.0
+    iterations: int = 3
+    untangle: int = 2
+    settle_steps: int = 5
+    kh: float = 0.35
+    j_min: float = 0.25
+    corner_depth: float = 6.0
+    active_margin: float = 10.0
+    rest_tolerance: float = 0.02
+    max_displacement: float = 200.0
+
+
+class XpbdFoam:
+    """Crushable 2-D foam blocks pushed by a kinematic robot polygon (package docstring).
+
+    Parameters
+    ----------
+    blocks : sequence of (k, 2) arrays
+        Block polygons, mm, world frame (made counter-clockwise).
+    materials : FoamMaterial or sequence of FoamMaterial
+        One for all blocks, or one per block.
+    robot : (k, 2) array
+        The robot polygon in its own frame, mm (any simple polygon, e.g. the L shape).
+    settings : XpbdSettings
+
+    Attributes
+    ----------
+    mesh : Mesh
+        The concatenated block meshes (``grc.backends.xpbd.mesh.Mesh``).
+    rest : (n, 2) array
+        Vertex rest positions, mm.
+    triangles : (t, 3) int array
+        Counter-clockwise at rest.
+    block : (n,) int array
+        Block index per vertex.
+    boundary_loops : tuple of (k,) int arrays
+        Per block, its boundary vertices counter-clockwise (the deformed outline is
+        ``positions()[loop]``).
+    robot : (k, 2) array
+        The robot polygon, counter-clockwise, robot frame, mm.
+    """
+
+    def __init__(self, blocks: Sequence[np.ndarray], materials, robot: np.ndarray,
+                 settings: XpbdSettings = XpbdSettings()):
+        s = self.settings = settings
+        polygons = [ccw(p) for p in blocks]
+        if isinstance(materials, FoamMaterial):
+            materials = [materials] * len(polygons)
+        self.materials = tuple(materials)
+        if len(self.materials) != len(polygons):
+            raise BackendError(f"xpbd: {len(polygons)} blocks but {len(self.materials)} materials")
+        for m in self.materials:
+            if not (m.youngs_modulus > 0 and 0 <= m.poisson_ratio < 0.5 and 0 <= m.damping < 1):
+                raise BackendError(f"xpbd: bad material {m}")
+        self.polygons = tuple(polygons)
+        mesh = self.mesh = build_mesh(polygons, s.spacing)
+        self.rest, self.triangles, self.block = mesh.rest, mesh.triangles, mesh.block
+        self.boundary_loops = mesh.loops
+        self.robot = ccw(robot)
+        self._corner_idx = contact.convex_corners(self.robot)
+        self._reach = float(np.max(np.linalg.norm(self.robot, axis=1)))
+        self._block_area = np.array([signed_area(p) for p in mesh_outlines(mesh, mesh.rest)])
+        self._init_material()
+        self._pose = np.zeros(3)
+        self._x = self.rest.copy()
+        self._xp = self.rest.copy()
+        self._v = np.zeros_like(self.rest)
+        self._force = np.zeros(3)
+        self._awake = np.zeros(len(polygons), dtype=bool)
+
+    def _init_material(self) -> None:
+        s, mesh = self.settings, self.mesh
+        self._dminv, area = cons.rest_shapes(mesh.rest, mesh.triangles)
+        vol = area * s.height
+        per_block = np.array([(*cons.lame(m.youngs_modulus, m.poisson_ratio), m.youngs_modulus * 1e-3,
+                               m.poisson_ratio, m.damping, m.friction, m.table_friction, m.glue, m.density)
+                              for m in self.materials]).reshape(-1, 9)
+        mu, lam, e, nu = per_block[mesh.tri_block, :4].T
+        self._mu, self._lam, self._vol = mu, lam, vol
+        self._alpha_d = 1.0 / (2.0 * mu * vol)
+        self._alpha_h = np.where(lam > 0, 1.0 / np.maximum(lam * vol, 1e-300), 1e30)
+        # Mass scaling: a density at which an elastic wave crosses kh of an element per
+        # substep (the real 30 kg/m^3 makes forces 2.5x high and inverts triangles).
+        rho = (e / (1.0 - nu**2)) * s.dt**2 / (s.kh**2 * s.spacing**2)
+        n = len(mesh.rest)
+        mass = np.zeros(n)
+        vertex_area = np.zeros(n)
+        for k in range(3):
+            np.add.at(mass, mesh.triangles[:, k], rho * vol / 3.0)
+            np.add.at(vertex_area, mesh.triangles[:, k], area / 3.0)
+        if np.any(mass <= 0):
+            raise BackendError("xpbd: a mesh vertex belongs to no triangle")
+        self._mass = mass
+        self._w0 = 1.0 / mass
+        self._w = self._w0.copy()
+        vb = per_block[mesh.block]
+        k_glue = vb[:, 7] * vb[:, 0] / s.height  # foundation stiffness per mm^2
+        self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
+        self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
+        self._friction = vb[:, 5].copy()
+        # Coulomb friction on the real weight, as a velocity change per substep of the
+        # mass-scaled vertex: mu g h (rho_real / rho_sim).
+        rho_sim = (vb[:, 2] / (1.0 - vb[:, 3] ** 2)) * s.dt**2 / (s.kh**2 * s.spacing**2)
+        self._table_dv = vb[:, 6] * G_MM * s.dt * (1e-9 * vb[:, 8]) / rho_sim
+        self._damping = vb[:, 4].copy()
+
+    # ---------------------------------------------------------------- contract
+
+    def reset(self, start: np.ndarray) -> float:
+        """Put every block at rest and the robot at ``start`` ``[x mm, y mm, theta rad]``;
+        settle (the robot may start touching foam). Returns the simulated time, s."""
+        self._x = self.rest.copy()
+        self._xp = self.rest.copy()
+        self._v = np.zeros_like(self.rest)
+        self._pose = np.asarray(start, dtype=float).copy()
+        self._awake[:] = False
+        return self._run(self._pose, self._pose, 0, self.settings.settle_steps)
+
+    def pose(self) -> np.ndarray:
+        """Robot pose ``[x mm, y mm, theta rad]`` (theta continuous, not wrapped)."""
+        return self._pose.copy()
+
+    def positions(self) -> np.ndarray:
+        """Vertex positions ``(n, 2)``, mm, in mesh order."""
+        return self._x.copy()
+
+    def move(self, goal: np.ndarray, turn: float, steps: int = 1) -> float:
+        """Drive the robot in a straight line in ``(x, y, theta)`` to ``goal`` (mm) turned
+        by ``turn`` (rad), then settle. ``steps`` (the backend's step count) is accepted
+        for the contract; the substeps follow from ``max_travel``. Returns simulated s."""
+        s = self.settings
+        start = self._pose.copy()
+        end = np.array([float(goal[0]), float(goal[1]), start[2] + float(turn)])
+        travel = max(float(np.hypot(*(end[:2] - start[:2]))), abs(float(turn)) * self._reach)
+        n_move = max(1, int(math.ceil(travel / s.max_travel - 1e-9)))
+        t = self._run(start, end, n_move, s.settle_steps)
+        self._pose = end
+        return t
+
+    # ---------------------------------------------------------------- extras
+
+    def settle(self, steps: int) -> float:
+        """``steps`` substeps with the robot still; returns simulated s."""
+        return self._run(self._pose, self._pose, 0, int(steps))
+
+    def pin(self, vertices) -> None:
+        """Hold ``vertices`` (indices or a boolean mask) at their current position (test
+        fixtures: a clamped edge). ``reset`` keeps pins."""
+        idx = np.arange(len(self.rest))[vertices]
+        self._w[idx] = 0.0
+        self._v[idx] = 0.0
+
+    def reaction_force(self) -> np.ndarray:
+        """Force of the foam on the robot over the last substep ``[fx, fy]``, N."""
+        return -1e-3 * self._force[:2] / self.settings.dt**2
+
+    def reaction_torque(self) -> float:
+        """Torque of the foam on the robot about its origin over the last substep, N m."""
+        return -1e-6 * self._force[2] / self.settings.dt**2
+
+    def energy(self) -> float:
+        """Elastic (triangles and glue) plus kinetic energy, J."""
+        e_tri = np.zeros(len(self.triangles))
+        cons.triangle_energy(self._x, self.triangles, self._dminv, self._vol, self._mu, self._lam, e_tri)
+        d2 = ((self._x - self.rest) ** 2).sum(axis=1)
+        kinetic = 0.5 * float(self._mass @ (self._v**2).sum(axis=1))
+        return 1e-6 * (float(e_tri.sum()) + 0.5 * float(self._tether_k @ d2) + kinetic)
+
+    def outlines(self) -> list[np.ndarray]:
+        """Each block's deformed outline ``(k, 2)``, mm, counter-clockwise."""
+        return mesh_outlines(self.mesh, self._x)
+
+    def displaced_area(self) -> float:
+        """Foam area lost against rest, summed over blocks: rest outline area minus
+        deformed outline area, mm^2 (what the camera's foam pixel count loses)."""
+        return float(self._block_area.sum() - sum(signed_area(o) for o in self.outlines()))
+
+    def signed_areas(self) -> np.ndarray:
+        """Signed triangle areas ``(t,)`` now, mm^2 (> 0: not inverted)."""
+        return triangle_areas(self._x, self.triangles)
+
+    def robot_polygon(self) -> np.ndarray:
+        """The robot polygon in the world at the current pose, mm."""
+        out = np.empty_like(self.robot)
+        contact.transform(self.robot, self._pose, out)
+        return out
+
+    # ---------------------------------------------------------------- plumbing
+
+    def _boxes(self) -> np.ndarray:
+        """Each block's current bounding box ``(b, 4)``: lo_x, lo_y, hi_x, hi_y, mm."""
+        return np.array([np.r_[o.min(axis=0), o.max(axis=0)] for o in self.outlines()]).reshape(-1, 4)
+
+    def _active(self, start: np.ndarray, end: np.ndarray, box: np.ndarray) -> np.ndarray:
+        """Blocks to simulate: near the robot's swept discs, not yet at rest, and any
+        block whose box touches one of those (block-block contact)."""
+        r = self._reach + self.settings.active_margin
+        lo = np.minimum(start[:2], end[:2]) - r
+        hi = np.maximum(start[:2], end[:2]) + r
+        near = np.all(box[:, :2] <= hi, axis=1) & np.all(box[:, 2:] >= lo, axis=1)
+        active = near | self._awake
+        grow = self.settings.active_margin
+        touching = _overlaps(box, grow)
+        return active | (touching[active].any(axis=0) if active.any() else active)
+
+    def _run(self, start: np.ndarray, end: np.ndarray, n_move: int, n_settle: int) -> float:
+        s, mesh = self.settings, self.mesh
+        box = self._boxes()
+        active = self._active(start, end, box)
+        blocks = np.flatnonzero(active).astype(np.int64)
+        if len(blocks):
+            verts = np.concatenate([np.arange(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1]) for b in blocks])
+            tris = np.concatenate([np.arange(mesh.tri_ptr[b], mesh.tri_ptr[b + 1]) for b in blocks])
+            ov = _overlaps(box, s.spacing)
+            pairs = np.array([(a, b) for a in blocks for b in blocks if a < b and ov[a, b]], dtype=np.int64)
+            force = np.zeros(3)
+            _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
+                     self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dv,
+                     self._damping, verts.astype(np.int64), tris.astype(np.int64), blocks,
+                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, self.robot,
+                     self.robot[self._corner_idx].copy(), np.asarray(start, float), np.asarray(end, float),
+                     n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth, len(self.polygons), force)
+            self._force = force
+            self._check(verts)
+            self._sleep(blocks, start, end)
+        else:
+            self._force = np.zeros(3)
+        return (n_move + n_settle) * s.dt
+
+    def _sleep(self, blocks: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
+        """Blocks away from the robot and back at rest go exactly to rest and sleep."""
+        s, mesh = self.settings, self.mesh
+        box = self._boxes()
+        r = self._reach + s.active_margin
+        lo, hi = end[:2] - r, end[:2] + r
+        for b in blocks:
+            sl = slice(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1])
+            far = np.any(box[b, :2] > hi) or np.any(box[b, 2:] < lo)
+            disp = float(np.abs(self._x[sl] - self.rest[sl]).max())
+            speed = float(np.abs(self._v[sl]).max()) * s.dt
+            pinned = self._w[sl] == 0.0
+            if far and disp < s.rest_tolerance and speed < s.rest_tolerance:
+                keep = self._x[sl][pinned]
+                self._x[sl] = self.rest[sl]
+                self._x[sl][pinned] = keep
+                self._v[sl] = 0.0
+                self._awake[b] = False
+            else:
+                self._awake[b] = True
+
+    def _check(self, verts: np.ndarray) -> None:
+        x = self._x[verts]
+        if not np.all(np.isfinite(x)):
+            raise BackendError("xpbd: the simulation exploded (vertex positions are not finite)")
+        disp = np.linalg.norm(x - self.rest[verts], axis=1)
+        worst = int(np.argmax(disp))
+        if disp[worst] > self.settings.max_displacement:
+            raise BackendError(f"xpbd: a vertex of block {int(self.block[verts[worst]])} is {disp[worst]:.1f} mm "
+                               f"from rest (max_displacement {self.settings.max_displacement:.0f} mm)")
+
+
+def mesh_outlines(mesh, x: np.ndarray) -> list[np.ndarray]:
+    """Each block's outline ``x[loop]`` for positions ``x (n, 2)``."""
+    return [x[loop] for loop in mesh.loops]
+
+
+def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
+    """``(b, b)`` which boxes overlap once grown by ``grow`` (diagonal False).
+
+    >>> _overlaps(np.array([[0., 0., 1., 1.], [1.5, 0., 2., 1.], [5., 5., 6., 6.]]), 0.3).astype(int).tolist()
+    [[0, 1, 0], [1, 0, 0], [0, 0, 0]]
+    """
+    lo, hi = box[:, :2] - grow, box[:, 2:] + grow
+    ov = np.all(lo[:, None, :] <= hi[None, :, :], axis=2) & np.all(lo[None, :, :] <= hi[:, None, :], axis=2)
+    np.fill_diagonal(ov, False)
+    return ov
+
+
+@numba.njit(cache=True)
+def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dv, damping,
+             verts, tris, blocks, pairs, loop_ptr, loop_idx, robot_local, corners_local, pose0, pose1,
+             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, force_out):
+    """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
+    ``(x, y, theta)``, then ``n_settle`` with it still, over the active ``verts``,
+    ``tris``, ``blocks``. Leaves the last substep's contact sum (kg mm) in ``force_out``."""
+    inv_h2 = 1.0 / (h * h)
+    lam_d = np.zeros(tri.shape[0])
+    lam_h = np.zeros(tri.shape[0])
+    lam_t = np.zeros((x.shape[0], 2))
+    held = np.zeros(x.shape[0], dtype=np.bool_)
+    w_free = w.copy()
+    robot = np.empty_like(robot_local)
+    corners = np.empty_like(corners_local)
+    box = np.zeros((n_blocks, 4))
+    pose = np.empty(3)
+    prev = np.empty(3)
+    total = n_move + n_settle
+    for step in range(total):
+        f1 = min(step + 1, n_move) / n_move if n_move > 0 else 1.0
+        f0 = min(step, n_move) / n_move if n_move > 0 else 1.0
+        for d in range(3):
+            pose[d] = pose0[d] + f1 * (pose1[d] - pose0[d])
+            prev[d] = pose0[d] + f0 * (pose1[d] - pose0[d])
+        contact.transform(robot_local, pose, robot)
+        contact.transform(corners_local, pose, corners)
+        for k in range(verts.shape[0]):
+            i = verts[k]
+            xp[i, 0], xp[i, 1] = x[i, 0], x[i, 1]
+            x[i, 0] += h * v[i, 0]
+            x[i, 1] += h * v[i, 1]
+            lam_t[i, 0], lam_t[i, 1] = 0.0, 0.0
+        for k in range(tris.shape[0]):
+            lam_d[tris[k]] = 0.0
+            lam_h[tris[k]] = 0.0
+        force = np.zeros(3)
+        for k in range(verts.shape[0]):
+            held[verts[k]] = False
+        for it in range(iterations + untangle):
+            if it < iterations:
+                cons.project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, tris, inv_h2)
+                cons.project_tethers(x, w, rest, tether_alpha, lam_t, verts, inv_h2)
+            for k in range(verts.shape[0]):
+                i = verts[k]
+                w_free[i] = 0.0 if held[i] else w[i]
+            cons.project_floor(x, w_free, tri, dminv, tris, j_min)
+            _update_boxes(x, loop_ptr, loop_idx, blocks, box)
+            contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
+            contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth, pose, force,
+                                  held)
+            contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
+        for k in range(verts.shape[0]):
+            i = verts[k]
+            vx, vy = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
+            speed = math.sqrt(vx * vx + vy * vy)
+            # Table friction: kinetic Coulomb on the (scaled) weight, at most stopping it.
+            keep = max(0.0, speed - table_dv[i]) / speed if speed > 0.0 else 0.0
+            keep *= 1.0 - damping[i]
+            v[i, 0], v[i, 1] = vx * keep, vy * keep
+        if step == total - 1:
+            for d in range(3):
+                force_out[d] = force[d]
+
+
+@numba.njit(cache=True)
+def _update_boxes(x, loop_ptr, loop_idx, blocks, box):
+    for m in range(blocks.shape[0]):
+        b = blocks[m]
+        lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+        for k in range(loop_ptr[b], loop_ptr[b + 1]):
+            i = loop_idx[k]
+            lox, loy = min(lox, x[i, 0]), min(loy, x[i, 1])
+            hix, hiy = max(hix, x[i, 0]), max(hiy, x[i, 1])
+        box[b, 0], box[b, 1], box[b, 2], box[b, 3] = lox, loy, hix, hiy
