@@ -58,7 +58,7 @@ The model
   turning counts), 3 iterations plus 2 untangling passes (floor and contact only);
   after each move 5 substeps with the robot still; velocity damping 0.1 per substep.
 - Only blocks near the robot's swept disc, not yet back at rest, or touching those
-  are simulated; a block away from the robot within 0.02 mm of rest is put exactly at
+  are simulated; a block away from the robot within 0.05 mm of rest is put exactly at
   rest and sleeps.
 
 numba

@@ -74,6 +74,17 @@ def _apply(x, w, i0, i1, i2, g1x, g1y, g2x, g2y, c, alpha, lam_old):
 
 
 @numba.njit(cache=True)
+def _rotation(f00, f01, f10, f11):
+    """``(cos, sin)`` of the rotation of the 2-D polar decomposition ``F = R S``: the
+    angle ``atan2(f10 - f01, f00 + f11)``, without trigonometry."""
+    c, s = f00 + f11, f10 - f01
+    n = math.sqrt(c * c + s * s)
+    if n < 1e-300:
+        return 1.0, 0.0
+    return c / n, s / n
+
+
+@numba.njit(cache=True)
 def _deformation(x, tri, dminv, t):
     i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
     e1x, e1y = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1]
@@ -95,8 +106,7 @@ def project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, active, 
         a, b, c, d = dminv[t, 0, 0], dminv[t, 0, 1], dminv[t, 1, 0], dminv[t, 1, 1]
         # Deviatoric: C = |F - R|.
         f00, f01, f10, f11 = _deformation(x, tri, dminv, t)
-        th = math.atan2(f10 - f01, f00 + f11)
-        cs, sn = math.cos(th), math.sin(th)
+        cs, sn = _rotation(f00, f01, f10, f11)
         m00, m01, m10, m11 = f00 - cs, f01 + sn, f10 - sn, f11 - cs
         cd = math.sqrt(m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11)
         if cd > 1e-12:
@@ -156,8 +166,7 @@ def triangle_energy(x, tri, dminv, vol, mu, lam, out):
     """
     for t in range(tri.shape[0]):
         f00, f01, f10, f11 = _deformation(x, tri, dminv, t)
-        th = math.atan2(f10 - f01, f00 + f11)
-        cs, sn = math.cos(th), math.sin(th)
+        cs, sn = _rotation(f00, f01, f10, f11)
         m00, m01, m10, m11 = f00 - cs, f01 + sn, f10 - sn, f11 - cs
         j = f00 * f11 - f01 * f10
         out[t] = vol[t] * (mu[t] * (m00 * m00 + m01 * m01 + m10 * m10 + m11 * m11) + 0.5 * lam[t] * (j - 1.0) ** 2)

@@ -75,8 +75,8 @@ class XpbdSettings:
     kh: float = 0.35
     j_min: float = 0.25
     corner_depth: float = 6.0
-    active_margin: float = 10.0
-    rest_tolerance: float = 0.02
+    active_margin: float = 5.0
+    rest_tolerance: float = 0.05
     max_displacement: float = 200.0
 
 
@@ -261,12 +261,25 @@ class XpbdFoam:
         """Each block's current bounding box ``(b, 4)``: lo_x, lo_y, hi_x, hi_y, mm."""
         return np.array([np.r_[o.min(axis=0), o.max(axis=0)] for o in self.outlines()]).reshape(-1, 4)
 
+    def _swept_box(self, start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """A box ``(lo, hi)`` round everything the robot covers moving from ``start`` to
+        ``end`` (the polygon's boxes at both ends, or its discs when it turns), grown by
+        ``active_margin``, mm."""
+        m = self.settings.active_margin
+        if abs(float(end[2] - start[2])) > 1e-12:
+            lo = np.minimum(start[:2], end[:2]) - self._reach - m
+            hi = np.maximum(start[:2], end[:2]) + self._reach + m
+            return lo, hi
+        a, b = np.empty_like(self.robot), np.empty_like(self.robot)
+        contact.transform(self.robot, np.asarray(start, float), a)
+        contact.transform(self.robot, np.asarray(end, float), b)
+        both = np.concatenate([a, b])
+        return both.min(axis=0) - m, both.max(axis=0) + m
+
     def _active(self, start: np.ndarray, end: np.ndarray, box: np.ndarray) -> np.ndarray:
         """Blocks to simulate: near the robot's swept discs, not yet at rest, and any
         block whose box touches one of those (block-block contact)."""
-        r = self._reach + self.settings.active_margin
-        lo = np.minimum(start[:2], end[:2]) - r
-        hi = np.maximum(start[:2], end[:2]) + r
+        lo, hi = self._swept_box(start, end)
         near = np.all(box[:, :2] <= hi, axis=1) & np.all(box[:, 2:] >= lo, axis=1)
         active = near | self._awake
         grow = self.settings.active_margin
@@ -301,8 +314,7 @@ class XpbdFoam:
         """Blocks away from the robot and back at rest go exactly to rest and sleep."""
         s, mesh = self.settings, self.mesh
         box = self._boxes()
-        r = self._reach + s.active_margin
-        lo, hi = end[:2] - r, end[:2] + r
+        lo, hi = self._swept_box(end, end)
         for b in blocks:
             sl = slice(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1])
             far = np.any(box[b, :2] > hi) or np.any(box[b, 2:] < lo)
