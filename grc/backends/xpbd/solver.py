@@ -179,10 +179,13 @@ class XpbdFoam:
     def reset(self, start: np.ndarray) -> float:
         """Put every block at rest and the robot at ``start`` ``[x mm, y mm, theta rad]``;
         settle (the robot may start touching foam). Returns the simulated time, s."""
+        start = np.asarray(start, dtype=float)
+        if start.shape != (3,) or not np.all(np.isfinite(start)):
+            raise BackendError(f"xpbd: reset needs a finite [x mm, y mm, theta rad], got {start.tolist()!r}")
         self._x = self.rest.copy()
         self._xp = self.rest.copy()
         self._v = np.zeros_like(self.rest)
-        self._pose = np.asarray(start, dtype=float).copy()
+        self._pose = start.copy()
         self._awake[:] = False
         return self._run(self._pose, self._pose, 0, self.settings.settle_steps)
 
@@ -201,6 +204,8 @@ class XpbdFoam:
         s = self.settings
         start = self._pose.copy()
         end = np.array([float(goal[0]), float(goal[1]), start[2] + float(turn)])
+        if not np.all(np.isfinite(end)):
+            raise BackendError(f"xpbd: move needs a finite goal and turn, got {np.asarray(goal).tolist()!r}, {turn!r}")
         travel = max(float(np.hypot(*(end[:2] - start[:2]))), abs(float(turn)) * self._reach)
         n_move = max(1, int(math.ceil(travel / s.max_travel - 1e-9)))
         t = self._run(start, end, n_move, s.settle_steps)

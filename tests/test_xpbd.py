@@ -1,0 +1,362 @@
+"""The XPBD foam (grc.backends.xpbd): mesh invariants, range, recovery, physics, contract.
+
+Geometry in mm. The standard push: one 80 x 80 mm block below the robot, its far edge
+pinned (the research notes' test), the L robot's 80 mm flat edge pushed in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from grc.backends.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
+from grc.backends.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
+from grc.errors import BackendError
+
+ROBOT = np.array([[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020],
+                  [-0.055, 0.020]]) * 1000.0
+E_PA = 30e3
+HEIGHT = 50.0
+# The robot at (15, 0, 0) has its 80 mm flat edge at y = -20 over x in [-40, 40].
+PUSH_BLOCK = np.array([[-40.0, -100.0], [40.0, -100.0], [40.0, -20.0], [-40.0, -20.0]])
+PUSH_START = np.array([15.0, 0.0, 0.0])
+PENETRATION_TOL = 0.01  # mm: vertices are put 1e-3 mm outside the robot
+FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def penetration(engine: XpbdFoam) -> float:
+    """Deepest vertex inside the robot polygon, mm (0 if none)."""
+    x, robot = engine.positions(), engine.robot_polygon()
+    ins = inside(x, robot)
+    return float(boundary_distance(x[ins], robot).max()) if ins.any() else 0.0
+
+
+def block_overlap(engine: XpbdFoam) -> float:
+    """Deepest boundary vertex of one block inside another block's outline, mm."""
+    outlines, worst = engine.outlines(), 0.0
+    for a, oa in enumerate(outlines):
+        for b, ob in enumerate(outlines):
+            if a != b:
+                ins = inside(oa, ob)
+                if ins.any():
+                    worst = max(worst, float(boundary_distance(oa[ins], ob).max()))
+    return worst
+
+
+def residual(engine: XpbdFoam) -> float:
+    """Largest vertex distance from rest, mm."""
+    return float(np.linalg.norm(engine.positions() - engine.rest, axis=1).max())
+
+
+def assert_sound(engine: XpbdFoam) -> None:
+    """Finite, no inverted triangle, nothing inside the robot."""
+    x = engine.positions()
+    assert np.all(np.isfinite(x))
+    assert engine.signed_areas().min() > 0.0
+    assert penetration(engine) < PENETRATION_TOL
+
+
+def push_engine(material: FoamMaterial = FoamMaterial(), x: float = 15.0) -> XpbdFoam:
+    engine = XpbdFoam([PUSH_BLOCK], material, ROBOT)
+    engine.pin(np.abs(engine.rest[:, 1] + 100.0) < 1e-9)
+    engine.reset(np.array([x, 0.0, 0.0]))
+    return engine
+
+
+# --------------------------------------------------------------------------- mesh
+
+
+@FEW
+@given(w=st.floats(30, 200), h=st.floats(30, 200), jitter=st.lists(st.floats(-2, 2), min_size=8, max_size=8))
+def test_mesh_fills_the_polygon_with_ccw_triangles(w, h, jitter):
+    j = np.array(jitter).reshape(4, 2)
+    poly = np.array([[0, 0], [w, 0], [w, h], [0, h]]) + j
+    m = mesh_block(poly, 10.0)
+    areas = triangle_areas(m.rest, m.triangles)
+    assert areas.min() > 0.05 * 100.0  # no slivers: a tenth of half a 10 mm cell
+    assert np.isclose(areas.sum(), signed_area(poly), rtol=1e-9)
+    assert np.isclose(signed_area(m.rest[m.loop]), signed_area(poly), rtol=1e-9)  # the loop is the outline, CCW
+    assert boundary_distance(m.rest[len(m.loop):], poly).min() > 4.0  # interior vertices well inside
+    used = np.zeros(len(m.rest), dtype=bool)
+    used[m.triangles.ravel()] = True
+    assert used.all()
+
+
+def test_mesh_of_a_concave_block_keeps_triangles_inside():
+    poly = np.array([[0, 0], [80, 0], [80, 80], [40, 80], [40, 40], [0, 40]], dtype=float)
+    m = mesh_block(poly, 10.0)
+    assert inside(m.rest[m.triangles].mean(axis=1), poly).all()
+    assert np.isclose(triangle_areas(m.rest, m.triangles).sum(), signed_area(poly))
+
+
+def test_build_mesh_concatenates_blocks_with_global_indices():
+    a = np.array([[0, 0], [80, 0], [80, 80], [0, 80]], dtype=float)
+    m = build_mesh([a, a + [90, 0]], 10.0)
+    assert m.vertex_ptr.tolist() == [0, 81, 162]
+    assert set(m.block[m.triangles[m.tri_block == 1]].ravel().tolist()) == {1}
+    assert np.allclose(m.rest[m.loops[1]], m.rest[m.loops[0]] + [90, 0])
+
+
+# --------------------------------------------------------------------------- range
+
+
+@pytest.fixture(scope="module")
+def push_series():
+    """Push the flat edge 5..50 mm into the pinned block, then withdraw and settle."""
+    engine = push_engine()
+    rows = []
+    for depth in range(5, 55, 5):
+        engine.move(np.array([15.0, -float(depth)]), 0.0, 1)
+        rows.append({"depth": depth, "force": float(engine.reaction_force()[1]), "area": engine.displaced_area(),
+                     "min_area": float(engine.signed_areas().min()), "penetration": penetration(engine),
+                     "finite": bool(np.all(np.isfinite(engine.positions())))})
+    for y in range(45, -25, -5):
+        engine.move(np.array([15.0, -float(y)]), 0.0, 1)
+    engine.settle(100)
+    return rows, residual(engine)
+
+
+def test_push_to_50mm_is_stable(push_series):
+    rows, _ = push_series
+    for r in rows:
+        assert r["finite"], r
+        assert r["min_area"] > 0.0, r
+        assert r["penetration"] < PENETRATION_TOL, r
+
+
+def test_reaction_and_displaced_area_grow_with_depth(push_series):
+    rows, _ = push_series
+    force = [r["force"] for r in rows]
+    area = [r["area"] for r in rows]
+    assert np.all(np.diff(force) > 0), force
+    assert np.all(np.diff(area) > 0), area
+    # The footprint sets the displaced area: 80 mm x depth, less what bulges back.
+    for r in rows:
+        assert 0.7 * 80 * r["depth"] < r["area"] < 80 * r["depth"], r
+
+
+def test_push_recovers_once_the_robot_leaves(push_series):
+    _, left = push_series
+    assert left < 1.0
+
+
+@FEW
+@given(depth=st.floats(10, 50), offset=st.floats(-40, 40))
+def test_any_push_up_to_50mm_is_stable_and_recovers(depth, offset):
+    """Full-width and corner pushes (the robot's edge offset sideways)."""
+    engine = push_engine(x=15.0 + offset)
+    steps = np.r_[np.arange(5.0, depth, 5.0), depth]
+    for d in steps:
+        engine.move(np.array([15.0 + offset, -d]), 0.0, 1)
+        assert_sound(engine)
+    assert engine.reaction_force()[1] > 0
+    engine.move(np.array([15.0 + offset, 20.0]), 0.0, 1)
+    engine.settle(100)
+    assert residual(engine) < 1.0
+
+
+@pytest.fixture(scope="module")
+def gap_run():
+    """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks."""
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT)
+    engine.reset(np.array([15.0, -70.0, 0.0]))  # the L centred on the gap, below the blocks
+    rows = []
+    for y in np.arange(-65.0, 155.0, 5.0):
+        engine.move(np.array([15.0, y]), 0.0, 1)
+        rows.append({"y": y, "min_area": float(engine.signed_areas().min()), "penetration": penetration(engine),
+                     "overlap": block_overlap(engine), "area": engine.displaced_area(),
+                     "finite": bool(np.all(np.isfinite(engine.positions())))})
+    engine.settle(400)
+    return rows, residual(engine)
+
+
+def test_gap_drag_survives(gap_run):
+    rows, _ = gap_run
+    for r in rows:
+        assert r["finite"], r
+        assert r["min_area"] > 0.0, r
+        assert r["penetration"] < PENETRATION_TOL, r
+        assert r["overlap"] < 0.5, r  # blocks touch, they do not pass through each other
+    assert max(r["area"] for r in rows) > 1000.0  # the robot really crushed foam on its way
+
+
+def test_gap_recovers(gap_run):
+    _, left = gap_run
+    assert left < 1.0
+
+
+def test_squeezed_neighbours_touch_without_interpenetrating():
+    """Pushing block A 60 mm sideways into its neighbour 10 mm away: A's far face
+    reaches B and moves it; no boundary vertex ends inside the other block."""
+    a = np.array([[0.0, 0.0], [80.0, 0.0], [80.0, 80.0], [0.0, 80.0]])
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT)
+    # Turned by +90 degrees the 80 mm flat edge faces +x at x = pose_x + 20, over y 0..80.
+    engine.reset(np.array([-20.0, 55.0, np.pi / 2]))
+    for push in range(5, 65, 5):
+        engine.move(np.array([-20.0 + push, 55.0]), 0.0, 1)
+        assert_sound(engine)
+        assert block_overlap(engine) < 0.5
+    b = engine.block == 1
+    moved = np.linalg.norm(engine.positions()[b] - engine.rest[b], axis=1).max()
+    assert moved > 5.0  # B was pushed by A, not passed through
+    assert engine.positions()[engine.boundary_loops[0], 0].max() > 90.0  # A's far face is past B's rest face
+
+
+def test_rotation_in_contact_is_resisted_and_stable():
+    """Turn the robot +-0.3 rad while 20 mm deep: sound throughout, and the torque the
+    foam puts on the robot falls as the robot turns up (it resists the turn)."""
+    engine = push_engine()
+    for d in (5.0, 10.0, 15.0, 20.0):
+        engine.move(np.array([15.0, -d]), 0.0, 1)
+    torque = {}
+    for turn in [0.05] * 6 + [-0.05] * 12:
+        engine.move(np.array([15.0, -20.0]), turn, 1)
+        assert_sound(engine)
+        torque[round(float(engine.pose()[2]), 2)] = engine.reaction_torque()
+    assert np.isclose(engine.pose()[2], -0.3)
+    assert torque[0.3] < torque[-0.3]
+
+
+def test_plowing_carries_the_foam_ahead_of_a_flat_front():
+    """The flat 80 mm edge (robot turned by pi) driven 100 mm into a 200 x 120 mm block
+    with table friction: the foam ahead is carried, never left behind the front, and
+    no vertex jumps ahead of the robot."""
+    block = np.array([[-100.0, 0.0], [100.0, 0.0], [100.0, 120.0], [-100.0, 120.0]])
+    engine = XpbdFoam([block], FoamMaterial(table_friction=0.5), ROBOT)
+    engine.reset(np.array([-15.0, -20.0, np.pi]))  # front at y = 0 over x in [-40, 40]
+    centre = np.abs(engine.rest[:, 0]) < 25.0
+    prev = engine.positions()
+    for front in range(5, 105, 5):
+        engine.move(np.array([-15.0, -20.0 + front]), 0.0, 1)
+        assert_sound(engine)
+        x = engine.positions()
+        caught = centre & (engine.rest[:, 1] <= front)
+        assert np.all(x[caught, 1] >= front - PENETRATION_TOL)  # carried ahead of the front
+        assert np.max(x[:, 1] - prev[:, 1]) < 5.0 + 1.0  # nothing outruns the robot
+        prev = x
+    assert residual(engine) > 80.0  # plowed, not left in place
+
+
+# --------------------------------------------------------------------------- physics
+
+
+def column_modulus(width: float, length: float, e_pa: float, nu: float, friction: float, strain: float = 0.01) -> float:
+    """Compress a ``width x length`` block (no glue, its ``y = 0`` edge pinned) by
+    ``strain`` with a plate (the robot: a wide rectangle); settle; Pa from
+    ``force / (strain * width * height)``."""
+    block = np.array([[0.0, 0.0], [width, 0.0], [width, length], [0.0, length]])
+    plate = np.array([[-100.0, 0.0], [width + 100.0, 0.0], [width + 100.0, 30.0], [-100.0, 30.0]])
+    engine = XpbdFoam([block], FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction),
+                      plate)
+    engine.pin(engine.rest[:, 1] < 1e-9)
+    engine.reset(np.array([0.0, length, 0.0]))
+    engine.move(np.array([0.0, length * (1.0 - strain)]), 0.0, 1)
+    engine.settle(400)
+    force_n = engine.reaction_force()[1]
+    return force_n / (strain * width * 1e-3 * HEIGHT * 1e-3)
+
+
+@FEW
+@given(e_pa=st.floats(10e3, 100e3), nu=st.floats(0.0, 0.45))
+def test_small_strain_stiffness_of_a_slender_column_is_e(e_pa, nu):
+    """Plane stress with free lateral sides and a frictionless plate: uniaxial stress,
+    the 2-D modulus is exactly E (4 mu (mu + lam) / (2 mu + lam) = E for the plane-stress
+    lam). 40 x 160 mm: the pinned far edge restrains the sides only near it. 1 % strain;
+    tolerance 3 %."""
+    assert column_modulus(40.0, 160.0, e_pa, nu, friction=0.0) == pytest.approx(e_pa, rel=0.03)
+
+
+@pytest.mark.parametrize("nu", [0.3, 0.45])
+def test_small_strain_stiffness_of_a_laterally_held_slab_is_e_over_1_minus_nu2(nu):
+    """A wide, short slab (200 x 40 mm) between a bonded plate (friction 10) and a pinned
+    edge cannot expand sideways except near its free ends: the modulus tends to
+    ``2 mu + lam = E / (1 - nu^2)``; the free ends make it lower, never below E.
+    Tolerance: within 7 % below ``E / (1 - nu^2)``, and above the slender value."""
+    held = column_modulus(200.0, 40.0, E_PA, nu, friction=10.0)
+    target = E_PA / (1.0 - nu**2)
+    assert 0.93 * target < held < 1.005 * target
+    assert held > 1.02 * column_modulus(40.0, 160.0, E_PA, nu, friction=0.0)
+
+
+def test_push_without_glue_matches_the_small_strain_estimate():
+    """10 mm (12.5 %) full-width push, no glue: force ~ E strain width height (15 N), 10 %."""
+    engine = push_engine(FoamMaterial(glue=0.0))
+    engine.move(np.array([15.0, -5.0]), 0.0, 1)
+    engine.move(np.array([15.0, -10.0]), 0.0, 1)
+    engine.settle(200)
+    assert engine.reaction_force()[1] == pytest.approx(E_PA * 0.125 * 0.08 * 0.05, rel=0.10)
+
+
+def test_energy_is_zero_and_stays_zero_at_rest():
+    engine = push_engine(FoamMaterial(), x=15.0)
+    engine.move(np.array([15.0, 30.0]), 0.0, 1)  # off the block (it touched at the start)
+    engine.settle(300)
+    assert engine.energy() < 1e-15  # J
+    assert residual(engine) < 1e-9
+
+
+def test_energy_does_not_grow_while_the_robot_holds_still():
+    engine = push_engine()
+    for d in (10.0, 20.0, 30.0):
+        engine.move(np.array([15.0, -d]), 0.0, 1)
+    energies = []
+    for _ in range(50):
+        engine.settle(40)
+        energies.append(engine.energy())
+    energies = np.array(energies)
+    assert energies[0] > 0.1  # J: a 30 mm push stores real energy
+    # 2,000 substeps held still: the energy falls to its constrained minimum and stays
+    # there (Gauss-Seidel wobble below 1e-5 of it), no drift, still falling at the end.
+    assert energies[1:].max() <= energies[0]
+    assert np.ptp(energies[5:]) < 1e-5 * energies[0]
+    assert np.all(np.diff(energies[-10:]) <= 0.0)
+    engine.move(np.array([15.0, 20.0]), 0.0, 1)
+    engine.settle(200)
+    assert engine.energy() < 1e-3 * energies[-1]
+
+
+# --------------------------------------------------------------------------- contract
+
+
+def test_engine_contract_and_determinism():
+    engines = [XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT) for _ in range(2)]
+    for engine in engines:
+        t = engine.reset(PUSH_START)
+        assert t >= 0.0
+        spent = engine.move(np.array([20.0, -12.0]), 0.2, 7)
+        assert spent > 0.0
+        assert engine.pose() == pytest.approx([20.0, -12.0, 0.2])
+        assert engine.positions().shape == engine.rest.shape
+        assert len(engine.boundary_loops) == 1 and engine.triangles.shape[1] == 3
+        assert set(np.unique(engine.block).tolist()) == {0}
+    assert np.array_equal(engines[0].positions(), engines[1].positions())
+    # positions() is a copy: changing it changes nothing
+    p = engines[0].positions()
+    p[:] = 0.0
+    assert not np.array_equal(engines[0].positions(), p)
+
+
+def test_far_blocks_are_not_simulated():
+    far = PUSH_BLOCK + [1000.0, 0.0]
+    engine = XpbdFoam([PUSH_BLOCK, far], FoamMaterial(), ROBOT)
+    engine.reset(PUSH_START)
+    engine.move(np.array([15.0, -20.0]), 0.0, 1)
+    b = engine.block == 1
+    assert np.array_equal(engine.positions()[b], engine.rest[b])
+    assert residual(engine) > 10.0
+
+
+def test_bad_input_is_a_backend_error():
+    with pytest.raises(BackendError):
+        XpbdFoam([PUSH_BLOCK], FoamMaterial(poisson_ratio=0.5), ROBOT)
+    with pytest.raises(BackendError):
+        XpbdFoam([PUSH_BLOCK, PUSH_BLOCK + 200], [FoamMaterial()], ROBOT)
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    with pytest.raises(BackendError):
+        engine.reset(np.array([0.0, 0.0]))
+    engine.reset(PUSH_START)
+    with pytest.raises(BackendError):
+        engine.move(np.array([np.nan, 0.0]), 0.0, 1)
