@@ -157,6 +157,24 @@ def test_any_push_up_to_50mm_is_stable_and_recovers(depth, offset):
     assert residual(engine) < 1.0
 
 
+@pytest.mark.parametrize("depth", [2.0, 4.0, 6.0, 12.0])
+def test_a_corner_cannot_slip_between_surface_vertices(depth):
+    """A diamond's corner pushed into the block's face midway between two surface
+    vertices (10 mm apart): the face is dented ahead of it (no tunnelling), even at
+    depths where no vertex is inside the robot yet."""
+    diamond = np.array([[0.0, -20.0], [20.0, 0.0], [0.0, 20.0], [-20.0, 0.0]])
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), diamond)
+    engine.pin(np.abs(engine.rest[:, 1] + 100.0) < 1e-9)
+    engine.reset(np.array([5.0, 5.0, 0.0]))
+    for y in np.r_[np.arange(0.0, -depth, -1.0), -depth]:
+        engine.move(np.array([5.0, y]), 0.0, 1)
+    corner = np.array([[5.0, -20.0 - depth]])
+    outline = engine.outlines()[0]
+    assert not inside(corner, outline)[0] or boundary_distance(corner, outline)[0] < 0.1
+    assert engine.reaction_force()[1] > 0.1  # N
+    assert_sound(engine)
+
+
 @pytest.fixture(scope="module")
 def gap_run():
     """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks."""
