@@ -3,6 +3,7 @@
     python bench/bench_xpbd.py                 # uses the numba cache (warm start)
     python bench/bench_xpbd.py --fresh-cache   # a new, empty numba cache: cold compile
     python bench/bench_xpbd.py --world model   # the model world instead of the real one
+    python bench/bench_xpbd.py --physics       # also the physics figures (push, stiffness, gap)
 
 Builds the paper scenario's eight real foam blocks (E = 30 kPa x the material's
 ``stiffness``), executes the planner's path open loop (no camera, no controller, no
@@ -11,6 +12,12 @@ the import and first-call cost (numba compile or cache load), the first executio
 the path, and the best of the following executions; plus per execution the largest
 reaction force, displacement, peak displaced area, inverted triangles and vertices
 inside the robot. pymunk's engine takes 0.63 s for the same path (deep-foam.md).
+
+``--physics`` adds the figures the tests check, with numbers: a full-width push of the
+80 mm edge 10..50 mm into an 80 x 80 mm block pinned along its far edge (reaction,
+displaced area, smallest triangle, recovery residual), with and without glue; the
+small-strain modulus of a slender column against E; and the 80 mm robot dragged
+through a 10 mm gap between two glued 80 x 80 mm blocks.
 """
 
 from __future__ import annotations
@@ -75,11 +82,94 @@ def execute(engine, states: np.ndarray) -> dict:
             "inverted": inverted, "inside": swallowed}
 
 
+ROBOT_MM = np.array([[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020],
+                     [-0.055, 0.020]]) * MM_PER_M
+
+
+def penetration(engine) -> float:
+    """Deepest vertex inside the robot, mm."""
+    from grc.backends.xpbd.mesh import boundary_distance, inside
+
+    x, robot = engine.positions(), engine.robot_polygon()
+    ins = inside(x, robot)
+    return float(boundary_distance(x[ins], robot).max()) if ins.any() else 0.0
+
+
+def push_figures(glue: float) -> None:
+    from grc.backends.xpbd import FoamMaterial, XpbdFoam
+
+    block = np.array([[-40.0, -100.0], [40.0, -100.0], [40.0, -20.0], [-40.0, -20.0]])
+    engine = XpbdFoam([block], FoamMaterial(glue=glue), ROBOT_MM)
+    engine.pin(np.abs(engine.rest[:, 1] + 100.0) < 1e-9)
+    engine.reset(np.array([15.0, 0.0, 0.0]))
+    rest_area = float(np.median(engine.signed_areas()))
+    print(f"  glue {glue}: depth mm -> reaction N / displaced area mm^2 / smallest triangle (x median rest) "
+          f"/ penetration mm")
+    for depth in range(5, 55, 5):
+        engine.move(np.array([15.0, -float(depth)]), 0.0, 1)
+        if depth % 10 == 0:
+            print(f"    {depth:2d}: {engine.reaction_force()[1]:6.1f} / {engine.displaced_area():6.0f} / "
+                  f"{engine.signed_areas().min() / rest_area:5.3f} / {penetration(engine):.4f}")
+    for y in range(45, -25, -5):
+        engine.move(np.array([15.0, -float(y)]), 0.0, 1)
+    for n in (20, 100):
+        engine.settle(n if n == 20 else 80)
+        left = float(np.linalg.norm(engine.positions() - engine.rest, axis=1).max())
+        print(f"    withdrawn, {n} settle substeps: residual {left:.3f} mm")
+
+
+def stiffness_figures() -> None:
+    from grc.backends.xpbd import FoamMaterial, XpbdFoam
+
+    for e_pa, nu in ((30e3, 0.3), (30e3, 0.0), (30e3, 0.45), (100e3, 0.3)):
+        w, length, strain = 40.0, 160.0, 0.01
+        block = np.array([[0.0, 0.0], [w, 0.0], [w, length], [0.0, length]])
+        plate = np.array([[-100.0, 0.0], [w + 100.0, 0.0], [w + 100.0, 30.0], [-100.0, 30.0]])
+        engine = XpbdFoam([block], FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=0.0), plate)
+        engine.pin(engine.rest[:, 1] < 1e-9)
+        engine.reset(np.array([0.0, length, 0.0]))
+        engine.move(np.array([0.0, length * (1 - strain)]), 0.0, 1)
+        engine.settle(400)
+        measured = engine.reaction_force()[1] / (strain * w * 1e-3 * 50e-3)
+        print(f"  E {e_pa / 1e3:5.0f} kPa, nu {nu:4.2f}: 40 x 160 mm column at 1 %: modulus {measured / 1e3:6.2f} kPa "
+              f"({100 * (measured / e_pa - 1):+.1f} % against E)")
+
+
+def gap_figures() -> None:
+    from grc.backends.xpbd import FoamMaterial, XpbdFoam
+    from grc.backends.xpbd.mesh import inside
+
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT_MM)
+    engine.reset(np.array([15.0, -70.0, 0.0]))
+    t = time.process_time()
+    inverted = overlap = 0
+    pen = disp = 0.0
+    areas = []
+    for y in np.arange(-65.0, 155.0, 5.0):
+        engine.move(np.array([15.0, y]), 0.0, 1)
+        o = engine.outlines()
+        inverted = max(inverted, int((engine.signed_areas() <= 0).sum()))
+        overlap = max(overlap, int(inside(o[0], o[1]).sum() + inside(o[1], o[0]).sum()))
+        pen = max(pen, penetration(engine))
+        disp = max(disp, float(np.linalg.norm(engine.positions() - engine.rest, axis=1).max()))
+        areas.append((y, engine.displaced_area()))
+    took = time.process_time() - t
+    print(f"  gap: {len(areas)} moves of 5 mm in {took:.3f} s CPU; inverted {inverted}, max penetration {pen:.4f} mm, "
+          f"boundary vertices inside the other block {overlap}, max displacement {disp:.0f} mm")
+    print("  displaced area along the gap (robot y mm: mm^2): "
+          + " · ".join(f"{y:.0f}: {a:.0f}" for y, a in areas if y % 40 == 0))
+    for n in (200, 400):
+        engine.settle(200)
+        print(f"  after {n} settle substeps: residual {np.linalg.norm(engine.positions() - engine.rest, axis=1).max():.3f} mm")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fresh-cache", action="store_true", help="compile into a new, empty numba cache")
     parser.add_argument("--world", choices=("real", "model"), default="real")
     parser.add_argument("--repeat", type=int, default=5, help="warm executions after the first")
+    parser.add_argument("--physics", action="store_true", help="also print the physics figures")
     args = parser.parse_args()
     if args.fresh_cache:
         os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="xpbd-numba-")
@@ -107,6 +197,14 @@ def main() -> None:
     print(f"per execution: peak reaction {best['force_n']:.1f} N, max displacement {best['disp_mm']:.1f} mm, "
           f"peak displaced area {best['area_mm2']:.0f} mm^2, inverted triangles {best['inverted']}, "
           f"vertices inside the robot {best['inside']}")
+    if args.physics:
+        print("\nfull-width push into an 80 x 80 mm block, far edge pinned:")
+        push_figures(1.0)
+        push_figures(0.0)
+        print("\nsmall-strain stiffness (plane stress, free sides, frictionless plate):")
+        stiffness_figures()
+        print("\n80 mm robot through a 10 mm gap between two glued blocks:")
+        gap_figures()
 
 
 if __name__ == "__main__":
