@@ -161,7 +161,8 @@ def gap_figures() -> None:
           + " · ".join(f"{y:.0f}: {a:.0f}" for y, a in areas if y % 40 == 0))
     for n in (200, 400):
         engine.settle(200)
-        print(f"  after {n} settle substeps: residual {np.linalg.norm(engine.positions() - engine.rest, axis=1).max():.3f} mm")
+        left = float(np.linalg.norm(engine.positions() - engine.rest, axis=1).max())
+        print(f"  after {n} settle substeps: residual {left:.3f} mm")
 
 
 def main() -> None:

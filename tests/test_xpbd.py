@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from grc.backends.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
+from grc.backends.xpbd import FoamMaterial, XpbdFoam, build_mesh, mesh_block
 from grc.backends.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
 from grc.errors import BackendError
 
@@ -58,8 +58,9 @@ def assert_sound(engine: XpbdFoam) -> None:
     assert penetration(engine) < PENETRATION_TOL
 
 
-def push_engine(material: FoamMaterial = FoamMaterial(), x: float = 15.0) -> XpbdFoam:
-    engine = XpbdFoam([PUSH_BLOCK], material, ROBOT)
+def push_engine(material: FoamMaterial | None = None, x: float = 15.0) -> XpbdFoam:
+    """The standard push block, far edge pinned, robot reset at ``(x, 0, 0)``."""
+    engine = XpbdFoam([PUSH_BLOCK], material or FoamMaterial(), ROBOT)
     engine.pin(np.abs(engine.rest[:, 1] + 100.0) < 1e-9)
     engine.reset(np.array([x, 0.0, 0.0]))
     return engine

@@ -112,8 +112,9 @@ def nearest_on_loop(px, py, x, idx, start, stop):
 def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, force, held):
     """Push active vertices out of the robot polygon ``robot (k, 2)`` (world, at
     ``pose``), with Coulomb friction ``friction[i]`` against the robot's motion since
-    ``pose_prev``; sets ``held[i] = True`` for each vertex moved. Adds ``mass * correction`` to ``force[0:2]`` (kg mm; the caller
-    divides by ``h^2``) and the torque about the robot's origin to ``force[2]``."""
+    ``pose_prev``; sets ``held[i] = True`` for each vertex moved. Adds ``mass *
+    correction`` to ``force[0:2]`` (kg mm; the caller divides by ``h^2``) and its moment
+    about the robot's origin to ``force[2]``."""
     lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
     for e in range(robot.shape[0]):
         lox, loy = min(lox, robot[e, 0]), min(loy, robot[e, 1])
@@ -217,7 +218,7 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
                     continue
                 if not in_loop(px, py, x, loop_idx, s0, s1):
                     continue
-                d, t, e = nearest_on_loop(px, py, x, loop_idx, s0, s1)
+                _, t, e = nearest_on_loop(px, py, x, loop_idx, s0, s1)
                 ia = loop_idx[e]
                 ib = loop_idx[e + 1] if e + 1 < s1 else loop_idx[s0]
                 ex, ey = x[ib, 0] - x[ia, 0], x[ib, 1] - x[ia, 1]

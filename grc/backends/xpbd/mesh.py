@@ -87,7 +87,7 @@ def resample(polygon: np.ndarray, step: float) -> np.ndarray:
     """
     out = []
     for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
-        n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step - 1e-9)))
+        n = max(1, math.ceil(float(np.linalg.norm(b - a)) / step - 1e-9))
         out.append(a + (np.arange(n)[:, None] / n) * (b - a))
     return np.concatenate(out)
 
@@ -121,7 +121,7 @@ def mesh_block(polygon, spacing: float = 10.0) -> BlockMesh:
         raise BackendError(f"xpbd mesh: a block polygon needs 3 or more vertices and an area, got {poly.tolist()!r}")
     outline = resample(poly, spacing)
     lo, hi = poly.min(axis=0), poly.max(axis=0)
-    axes = [np.linspace(lo[d], hi[d], max(1, int(round((hi[d] - lo[d]) / spacing))) + 1) for d in range(2)]
+    axes = [np.linspace(lo[d], hi[d], max(1, round((hi[d] - lo[d]) / spacing)) + 1) for d in range(2)]
     gx, gy = np.meshgrid(axes[0], axes[1])
     grid = np.stack([gx.ravel(), gy.ravel()], axis=-1)
     pitch = min(float(np.diff(a).min()) if len(a) > 1 else spacing for a in axes)
@@ -205,7 +205,7 @@ def build_mesh(polygons, spacing: float = 10.0) -> Mesh:
     vptr = np.cumsum([0] + [len(m.rest) for m in meshes]).astype(np.int64)
     tptr = np.cumsum([0] + [len(m.triangles) for m in meshes]).astype(np.int64)
     loops = tuple((m.loop + vptr[b]).astype(np.int64) for b, m in enumerate(meshes))
-    cat = lambda xs, shape, dtype: np.concatenate(xs).astype(dtype) if xs else np.zeros(shape, dtype)  # noqa: E731
+    cat = lambda xs, shape, dtype: np.concatenate(xs).astype(dtype) if xs else np.zeros(shape, dtype)
     return Mesh(
         rest=cat([m.rest for m in meshes], (0, 2), np.float64),
         triangles=cat([m.triangles + vptr[b] for b, m in enumerate(meshes)], (0, 3), np.int64),

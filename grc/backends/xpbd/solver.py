@@ -9,8 +9,8 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numba
 import numpy as np
@@ -207,7 +207,7 @@ class XpbdFoam:
         if not np.all(np.isfinite(end)):
             raise BackendError(f"xpbd: move needs a finite goal and turn, got {np.asarray(goal).tolist()!r}, {turn!r}")
         travel = max(float(np.hypot(*(end[:2] - start[:2]))), abs(float(turn)) * self._reach)
-        n_move = max(1, int(math.ceil(travel / s.max_travel - 1e-9)))
+        n_move = max(1, math.ceil(travel / s.max_travel - 1e-9))
         t = self._run(start, end, n_move, s.settle_steps)
         self._pose = end
         return t
@@ -307,7 +307,8 @@ class XpbdFoam:
                      self._damping, verts.astype(np.int64), tris.astype(np.int64), blocks,
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, self.robot,
                      self.robot[self._corner_idx].copy(), np.asarray(start, float), np.asarray(end, float),
-                     n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth, len(self.polygons), force)
+                     n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
+                     len(self.polygons), force)
             self._force = force
             self._check(verts)
             self._sleep(blocks, start, end)
