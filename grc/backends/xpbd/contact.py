@@ -8,6 +8,8 @@
 - Robot convex corners vs block boundary edges: a corner inside a block, within
   ``depth`` of its outline, pushes the nearest boundary edge out of the way, so a
   corner cannot slip between two surface vertices (vertex tests alone would miss it).
+- Table friction: kinetic Coulomb friction of each vertex with the table, on the
+  velocity after each substep (see the package docstring for why it is small).
 - Block vs block: a boundary vertex of one block inside another block's outline is
   pushed out through the nearest edge, the correction shared by inverse mass between
   the vertex and the edge's two vertices, so squeezed neighbours touch instead of
@@ -239,6 +241,18 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
                 x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
                 x[ib, 0] -= w[ib] * t * g * nx
                 x[ib, 1] -= w[ib] * t * g * ny
+
+
+@numba.njit(cache=True)
+def table_friction(v, active, dv):
+    """Kinetic Coulomb friction with the table: each active vertex's speed (mm/s) drops
+    by ``dv[i]`` (``mu g h`` scaled to the simulated mass), at most to zero."""
+    for k in range(active.shape[0]):
+        i = active[k]
+        speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
+        keep = max(0.0, speed - dv[i]) / speed if speed > 0.0 else 0.0
+        v[i, 0] *= keep
+        v[i, 1] *= keep
 
 
 def convex_corners(polygon: np.ndarray) -> np.ndarray:

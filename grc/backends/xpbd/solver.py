@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
@@ -110,7 +109,7 @@ class XpbdFoam:
         The robot polygon, counter-clockwise, robot frame, mm.
     """
 
-    def __init__(self, blocks: Sequence[np.ndarray], materials, robot: np.ndarray,
+    def __init__(self, blocks: list[np.ndarray] | tuple[np.ndarray, ...], materials, robot: np.ndarray,
                  settings: XpbdSettings = XpbdSettings()):
         s = self.settings = settings
         polygons = [ccw(p) for p in blocks]
@@ -128,6 +127,7 @@ class XpbdFoam:
         self.boundary_loops = mesh.loops
         self.robot = ccw(robot)
         self._corner_idx = contact.convex_corners(self.robot)
+        self._corners = np.ascontiguousarray(self.robot[self._corner_idx])
         self._reach = float(np.max(np.linalg.norm(self.robot, axis=1)))
         self._block_area = np.array([signed_area(p) for p in mesh_outlines(mesh, mesh.rest)])
         self._init_material()
@@ -137,6 +137,8 @@ class XpbdFoam:
         self._v = np.zeros_like(self.rest)
         self._force = np.zeros(3)
         self._awake = np.zeros(len(polygons), dtype=bool)
+        self._all_blocks = np.arange(len(polygons), dtype=np.int64)
+        self._ranges: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
 
     def _init_material(self) -> None:
         s, mesh = self.settings, self.mesh
@@ -264,7 +266,9 @@ class XpbdFoam:
 
     def _boxes(self) -> np.ndarray:
         """Each block's current bounding box ``(b, 4)``: lo_x, lo_y, hi_x, hi_y, mm."""
-        return np.array([np.r_[o.min(axis=0), o.max(axis=0)] for o in self.outlines()]).reshape(-1, 4)
+        box = np.zeros((len(self.polygons), 4))
+        _update_boxes(self._x, self.mesh.loop_ptr, self.mesh.loop_idx, self._all_blocks, box)
+        return box
 
     def _swept_box(self, start: np.ndarray, end: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """A box ``(lo, hi)`` round everything the robot covers moving from ``start`` to
@@ -297,16 +301,15 @@ class XpbdFoam:
         active = self._active(start, end, box)
         blocks = np.flatnonzero(active).astype(np.int64)
         if len(blocks):
-            verts = np.concatenate([np.arange(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1]) for b in blocks])
-            tris = np.concatenate([np.arange(mesh.tri_ptr[b], mesh.tri_ptr[b + 1]) for b in blocks])
+            verts, tris = self._members(blocks)
             ov = _overlaps(box, s.spacing)
             pairs = np.array([(a, b) for a in blocks for b in blocks if a < b and ov[a, b]], dtype=np.int64)
             force = np.zeros(3)
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
                      self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dv,
-                     self._damping, verts.astype(np.int64), tris.astype(np.int64), blocks,
+                     self._damping, verts, tris, blocks,
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, self.robot,
-                     self.robot[self._corner_idx].copy(), np.asarray(start, float), np.asarray(end, float),
+                     self._corners, np.asarray(start, float), np.asarray(end, float),
                      n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
                      len(self.polygons), force)
             self._force = force
@@ -315,6 +318,16 @@ class XpbdFoam:
         else:
             self._force = np.zeros(3)
         return (n_move + n_settle) * s.dt
+
+    def _members(self, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The vertex and triangle indices of ``blocks`` (cached per set of blocks)."""
+        key = tuple(blocks.tolist())
+        if key not in self._ranges:
+            mesh = self.mesh
+            verts = np.concatenate([np.arange(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1]) for b in blocks])
+            tris = np.concatenate([np.arange(mesh.tri_ptr[b], mesh.tri_ptr[b + 1]) for b in blocks])
+            self._ranges[key] = (verts.astype(np.int64), tris.astype(np.int64))
+        return self._ranges[key]
 
     def _sleep(self, blocks: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
         """Blocks away from the robot and back at rest go exactly to rest and sleep."""
@@ -418,12 +431,12 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
             contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
         for k in range(verts.shape[0]):
             i = verts[k]
-            vx, vy = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
-            speed = math.sqrt(vx * vx + vy * vy)
-            # Table friction: kinetic Coulomb on the (scaled) weight, at most stopping it.
-            keep = max(0.0, speed - table_dv[i]) / speed if speed > 0.0 else 0.0
-            keep *= 1.0 - damping[i]
-            v[i, 0], v[i, 1] = vx * keep, vy * keep
+            v[i, 0], v[i, 1] = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
+        contact.table_friction(v, verts, table_dv)
+        for k in range(verts.shape[0]):
+            i = verts[k]
+            v[i, 0] *= 1.0 - damping[i]
+            v[i, 1] *= 1.0 - damping[i]
         if step == total - 1:
             for d in range(3):
                 force_out[d] = force[d]
