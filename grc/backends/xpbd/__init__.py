@@ -45,8 +45,9 @@ The model
   pushed over their full height), so the profile is flatter and the default is
   ``glue = 1``: it adds about 20 % to a full-width push at 10 mm and makes a dent
   recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
-  (friction holds a dent where it is). ``glue = 3`` also works for pushes but left
-  blocks interlocked in the 10 mm gap test.
+  (friction holds a dent where it is). With ``glue = 3`` the 10 mm gap test left 2
+  triangles inverted and a dent of 19-31 mm that did not recover (the glue then
+  outpulls the elasticity that unfolds them).
 - Table friction (``FoamMaterial.table_friction``): kinetic Coulomb friction with the
   table on the foam's *real* weight (``density``, 30 kg/m^3), applied as a velocity
   change of the mass-scaled vertices. It is physically tiny (0.1 N for a whole block
