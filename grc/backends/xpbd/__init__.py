@@ -47,7 +47,7 @@ The model
   recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
   (friction holds a dent where it is). With ``glue = 3`` the 10 mm gap test left 2
   triangles inverted and a dent of 19-31 mm that did not recover (the glue then
-  outpulls the elasticity that unfolds them).
+  is stronger than the elasticity that should unfold them: a guess, not analysed).
 - Table friction (``FoamMaterial.table_friction``): kinetic Coulomb friction with the
   table on the foam's *real* weight (``density``, 30 kg/m^3), applied as a velocity
   change of the mass-scaled vertices. It is physically tiny (0.1 N for a whole block
