@@ -207,6 +207,35 @@ def test_gap_recovers(gap_run):
     assert left < 1.0
 
 
+@FEW
+@given(steps=st.lists(st.tuples(st.floats(-5, 5), st.floats(-1, 6), st.floats(-0.15, 0.15)), min_size=20,
+                      max_size=45))
+def test_a_wandering_turning_robot_in_the_gap_keeps_the_foam_sound(steps):
+    """Random moves through the 10 mm gap, the robot up to 8 mm off centre (its sides
+    up to 43 mm into the blocks) and turned up to 0.2 rad: sound after every move;
+    it then turns straight, leaves, and the foam recovers."""
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT)
+    pose = np.array([15.0, -60.0, 0.0])
+    engine.reset(pose)
+    for dx, dy, dth in steps:
+        goal = pose + [dx, dy, dth]
+        goal[0], goal[2] = np.clip(goal[0], 7.0, 23.0), np.clip(goal[2], -0.2, 0.2)
+        engine.move(goal[:2], goal[2] - pose[2], 1)
+        pose = engine.pose()
+        assert_sound(engine)
+        assert block_overlap(engine) < 0.5
+    while abs(pose[2]) > 1e-9:
+        engine.move(pose[:2], float(np.clip(-pose[2], -0.05, 0.05)), 1)
+        pose = engine.pose()
+    engine.move(np.array([15.0, pose[1]]), 0.0, 1)
+    for y in np.arange(pose[1] + 5.0, 200.0, 5.0):
+        engine.move(np.array([15.0, y]), 0.0, 1)
+        assert_sound(engine)
+    engine.settle(400)
+    assert residual(engine) < 1.0
+
+
 def test_squeezed_neighbours_touch_without_interpenetrating():
     """Pushing block A 60 mm sideways into its neighbour 10 mm away: A's far face
     reaches B and moves it; no boundary vertex ends inside the other block."""
