@@ -62,6 +62,7 @@ def execute(engine, states: np.ndarray) -> dict:
     start = states[0]
     t0 = time.process_time()
     engine.reset(np.array([start[0] * MM_PER_M, start[1] * MM_PER_M, start[2]]))
+    reset_s = time.process_time() - t0
     force = disp = area = 0.0
     inverted = swallowed = 0
     physics = 0.0
@@ -78,7 +79,7 @@ def execute(engine, states: np.ndarray) -> dict:
         inverted = max(inverted, int((engine.signed_areas() <= 0).sum()))
         swallowed = max(swallowed, int(inside(x, engine.robot_polygon()).sum()))
     total = time.process_time() - t0
-    return {"physics_s": physics, "total_s": total, "force_n": force, "disp_mm": disp, "area_mm2": area,
+    return {"physics_s": physics, "total_s": total, "reset_s": reset_s, "force_n": force, "disp_mm": disp, "area_mm2": area,
             "inverted": inverted, "inside": swallowed}
 
 
@@ -188,8 +189,8 @@ def main() -> None:
           f"{os.environ.get('NUMBA_CACHE_DIR', 'next to the package (default)')}")
     print(f"import {import_s:.2f} s CPU")
     first = execute(engine, states)
-    print(f"first execution (includes numba compile or cache load): physics {first['physics_s']:.3f} s, "
-          f"total {first['total_s']:.3f} s")
+    print(f"first execution: reset {first['reset_s']:.2f} s (numba compile, or cache load), "
+          f"then physics {first['physics_s']:.3f} s for the path; total {first['total_s']:.2f} s")
     runs = [execute(engine, states) for _ in range(args.repeat)]
     best = min(runs, key=lambda r: r["physics_s"])
     print(f"warm executions: physics best {best['physics_s']:.3f} s, "
