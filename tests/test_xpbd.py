@@ -11,7 +11,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from grc.backends.xpbd import FoamMaterial, XpbdFoam, build_mesh, mesh_block
+from grc.backends.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
 from grc.backends.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
 from grc.errors import BackendError
 
@@ -402,6 +402,8 @@ def test_bad_input_is_a_backend_error():
         XpbdFoam([PUSH_BLOCK], FoamMaterial(poisson_ratio=0.5), ROBOT)
     with pytest.raises(BackendError):
         XpbdFoam([PUSH_BLOCK, PUSH_BLOCK + 200], [FoamMaterial()], ROBOT)
+    with pytest.raises(BackendError):
+        XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT, XpbdSettings(j_min=0.0))
     engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
     with pytest.raises(BackendError):
         engine.reset(np.array([0.0, 0.0]))

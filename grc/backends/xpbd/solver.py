@@ -119,8 +119,13 @@ class XpbdFoam:
         if len(self.materials) != len(polygons):
             raise BackendError(f"xpbd: {len(polygons)} blocks but {len(self.materials)} materials")
         for m in self.materials:
-            if not (m.youngs_modulus > 0 and 0 <= m.poisson_ratio < 0.5 and 0 <= m.damping < 1):
-                raise BackendError(f"xpbd: bad material {m}")
+            if not (m.youngs_modulus > 0 and 0 <= m.poisson_ratio < 0.5 and 0 <= m.damping < 1 and m.friction >= 0
+                    and m.table_friction >= 0 and m.glue >= 0 and m.density > 0):
+                raise BackendError(f"xpbd: bad material {m} (E > 0, 0 <= nu < 0.5, 0 <= damping < 1, "
+                                   "friction, table_friction, glue >= 0, density > 0)")
+        if not (s.spacing > 0 and s.height > 0 and s.dt > 0 and s.max_travel > 0 and s.iterations >= 1
+                and s.untangle >= 0 and s.settle_steps >= 0 and s.kh > 0 and 0 < s.j_min < 1 and s.corner_depth >= 0):
+            raise BackendError(f"xpbd: bad settings {s}")
         self.polygons = tuple(polygons)
         mesh = self.mesh = build_mesh(polygons, s.spacing)
         self.rest, self.triangles, self.block = mesh.rest, mesh.triangles, mesh.block
