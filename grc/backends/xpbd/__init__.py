@@ -43,16 +43,17 @@ The model
   free top has a parabolic displacement profile whose mean is held by ``3 mu / H`` per
   unit area (the thin-layer limit); our blocks are not thin (80 mm wide, 50 mm high,
   pushed over their full height), so the profile is flatter and the default is
-  ``glue = 1``: it adds about 20 % to a full-width push at 10 mm and makes a dent
+  ``glue = 1``: it adds 20-30 % to a full-width push at 10 mm and makes a dent
   recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
   (friction holds a dent where it is). With ``glue = 3`` the 10 mm gap test left 2
   triangles inverted and a dent of 19-31 mm that did not recover (the glue then
   is stronger than the elasticity that should unfold them: a guess, not analysed).
 - Table friction (``FoamMaterial.table_friction``): kinetic Coulomb friction with the
   table on the foam's *real* weight (``density``, 30 kg/m^3), applied as a velocity
-  change of the mass-scaled vertices. It is physically tiny (0.1 N for a whole block
-  against tens of N of contact) and cannot hold a dent (it only brakes motion), so it
-  does not compete with the glue. Plowing, foam carried ahead of a flat front rather
+  change of the mass-scaled vertices (0.003 mm/s per substep at ``mu = 0.5``). It is
+  physically tiny (0.05 N for a whole 80 x 80 mm block against tens of N of contact)
+  and cannot hold a dent (it only brakes motion), so it does not compete with the
+  glue; it matters only for unglued foam (``glue = 0``). Plowing, foam carried ahead of a flat front rather
   than jumping round it, comes from contact inside every iteration with robot-foam
   friction and the glue.
 - Motion: per substep of ``h = 20 ms`` the robot moves at most 1 mm (any point, so
@@ -61,6 +62,21 @@ The model
 - Only blocks near the robot's swept disc, not yet back at rest, or touching those
   are simulated; a block away from the robot within 0.05 mm of rest is put exactly at
   rest and sleeps.
+
+Limits
+------
+- No self-contact: a block can fold over itself. Seen as boundary vertices up to 2.3 mm
+  inside their own block's triangles where the surface wraps a robot corner (the 10 mm
+  gap drag; it heals), and once in 40 random walks through that gap with the robot
+  turned up to 0.3 rad and 10 mm off centre as a fold that stayed (64 mm, 1.7 J).
+  Triangles can invert transiently there, healed within 5 substeps.
+- Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
+  the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
+  tuck under).
+- ``move``'s ``steps`` is accepted and ignored: the robot moves at most ``max_travel``
+  (1 mm) per 20 ms substep, i.e. 50 mm/s, and the returned time follows from that.
+- The reaction after a move (5 settle substeps) is about 2 N below equilibrium at a
+  10 mm full-width push (17.7 N against 19.6 N after 400 more substeps).
 
 numba
 -----
