@@ -122,18 +122,26 @@ def push_figures(glue: float) -> None:
 def stiffness_figures() -> None:
     from grc.backends.xpbd import FoamMaterial, XpbdFoam
 
-    for e_pa, nu in ((30e3, 0.3), (30e3, 0.0), (30e3, 0.45), (100e3, 0.3)):
-        w, length, strain = 40.0, 160.0, 0.01
+    cases = [(30e3, 0.3, 40.0, 160.0, 0.0), (30e3, 0.0, 40.0, 160.0, 0.0), (30e3, 0.45, 40.0, 160.0, 0.0),
+             (100e3, 0.3, 40.0, 160.0, 0.0), (30e3, 0.3, 200.0, 40.0, 10.0), (30e3, 0.45, 200.0, 40.0, 10.0)]
+    for e_pa, nu, w, length, friction in cases:
+        strain = 0.01
         block = np.array([[0.0, 0.0], [w, 0.0], [w, length], [0.0, length]])
         plate = np.array([[-100.0, 0.0], [w + 100.0, 0.0], [w + 100.0, 30.0], [-100.0, 30.0]])
-        engine = XpbdFoam([block], FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=0.0), plate)
+        material = FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction)
+        engine = XpbdFoam([block], material, plate)
         engine.pin(engine.rest[:, 1] < 1e-9)
         engine.reset(np.array([0.0, length, 0.0]))
         engine.move(np.array([0.0, length * (1 - strain)]), 0.0, 1)
         engine.settle(400)
         measured = engine.reaction_force()[1] / (strain * w * 1e-3 * 50e-3)
-        print(f"  E {e_pa / 1e3:5.0f} kPa, nu {nu:4.2f}: 40 x 160 mm column at 1 %: modulus {measured / 1e3:6.2f} kPa "
-              f"({100 * (measured / e_pa - 1):+.1f} % against E)")
+        if friction == 0.0:
+            print(f"  E {e_pa / 1e3:5.0f} kPa, nu {nu:4.2f}: {w:.0f} x {length:.0f} mm column, frictionless plate, 1 %: "
+                  f"modulus {measured / 1e3:6.2f} kPa ({100 * (measured / e_pa - 1):+.1f} % against E)")
+        else:
+            target = e_pa / (1 - nu**2)
+            print(f"  E {e_pa / 1e3:5.0f} kPa, nu {nu:4.2f}: {w:.0f} x {length:.0f} mm slab, bonded plate, 1 %: "
+                  f"modulus {measured / 1e3:6.2f} kPa ({100 * (measured / target - 1):+.1f} % against E/(1-nu^2))")
 
 
 def gap_figures() -> None:
@@ -203,7 +211,7 @@ def main() -> None:
         print("\nfull-width push into an 80 x 80 mm block, far edge pinned:")
         push_figures(1.0)
         push_figures(0.0)
-        print("\nsmall-strain stiffness (plane stress, free sides, frictionless plate):")
+        print("\nsmall-strain stiffness (plane stress, far edge pinned, no glue):")
         stiffness_figures()
         print("\n80 mm robot through a 10 mm gap between two glued blocks:")
         gap_figures()
