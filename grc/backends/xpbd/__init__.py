@@ -69,7 +69,10 @@ Limits
   inside their own block's triangles where the surface wraps a robot corner (the 10 mm
   gap drag; it heals), and once in 40 random walks through that gap with the robot
   turned up to 0.3 rad and 10 mm off centre as a fold that stayed (64 mm, 1.7 J).
-  Triangles can invert transiently there, healed within 5 substeps.
+  Triangles can invert transiently there, healed within 5 substeps. Tried and left
+  out: pushing boundary vertices out of their own block's triangles once per substep
+  cut the gap's surface overlap to 0.16 mm but did not undo that fold, and made the
+  paper path 60 % slower (0.25 -> 0.40 s).
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
   the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
   tuck under).
