@@ -46,7 +46,7 @@ def planned_states(scenario) -> np.ndarray:
 
 def build(scenario, world):
     """An ``XpbdFoam`` for the world's deformable blocks and the scenario's robot."""
-    from grc.backends.xpbd import FoamMaterial, XpbdFoam
+    from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam
 
     blocks = world.deformable_blocks()
     polygons = [np.asarray(b.polygon, dtype=float) * MM_PER_M for b in blocks]
@@ -57,7 +57,7 @@ def build(scenario, world):
 
 def execute(engine, states: np.ndarray) -> dict:
     """Reset at ``states[0]``, move through the rest; CPU seconds and extremes."""
-    from grc.backends.xpbd.mesh import inside
+    from grc.backends.sim.xpbd.mesh import inside
 
     start = states[0]
     t0 = time.process_time()
@@ -89,7 +89,7 @@ ROBOT_MM = np.array([[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015,
 
 def penetration(engine) -> float:
     """Deepest vertex inside the robot, mm."""
-    from grc.backends.xpbd.mesh import boundary_distance, inside
+    from grc.backends.sim.xpbd.mesh import boundary_distance, inside
 
     x, robot = engine.positions(), engine.robot_polygon()
     ins = inside(x, robot)
@@ -97,7 +97,7 @@ def penetration(engine) -> float:
 
 
 def push_figures(glue: float) -> None:
-    from grc.backends.xpbd import FoamMaterial, XpbdFoam
+    from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam
 
     block = np.array([[-40.0, -100.0], [40.0, -100.0], [40.0, -20.0], [-40.0, -20.0]])
     engine = XpbdFoam([block], FoamMaterial(glue=glue), ROBOT_MM)
@@ -120,7 +120,7 @@ def push_figures(glue: float) -> None:
 
 
 def stiffness_figures() -> None:
-    from grc.backends.xpbd import FoamMaterial, XpbdFoam
+    from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam
 
     cases = [(30e3, 0.3, 40.0, 160.0, 0.0), (30e3, 0.0, 40.0, 160.0, 0.0), (30e3, 0.45, 40.0, 160.0, 0.0),
              (100e3, 0.3, 40.0, 160.0, 0.0), (30e3, 0.3, 200.0, 40.0, 10.0), (30e3, 0.45, 200.0, 40.0, 10.0)]
@@ -145,8 +145,8 @@ def stiffness_figures() -> None:
 
 
 def gap_figures() -> None:
-    from grc.backends.xpbd import FoamMaterial, XpbdFoam
-    from grc.backends.xpbd.mesh import inside
+    from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam
+    from grc.backends.sim.xpbd.mesh import inside
 
     a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
     engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT_MM)
@@ -184,7 +184,7 @@ def main() -> None:
     if args.fresh_cache:
         os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="xpbd-numba-")
     t = time.process_time()
-    from grc.backends.xpbd import XpbdFoam  # noqa: F401 - the import is timed
+    from grc.backends.sim.xpbd import XpbdFoam  # noqa: F401 - the import is timed
     from grc.scenario import load
 
     import_s = time.process_time() - t

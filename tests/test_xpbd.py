@@ -1,4 +1,4 @@
-"""The XPBD foam (grc.backends.xpbd): mesh invariants, range, recovery, physics, contract.
+"""The XPBD foam (grc.backends.sim.xpbd): mesh invariants, range, recovery, physics, contract.
 
 Geometry in mm. The standard push: one 80 x 80 mm block below the robot, its far edge
 pinned (the research notes' test), the L robot's 80 mm flat edge pushed in.
@@ -11,9 +11,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from grc.backends.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
-from grc.backends.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
-from grc.errors import BackendError
+from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
+from grc.backends.sim.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
+from grc.core.errors import BackendError
 
 ROBOT = np.array([[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020],
                   [-0.055, 0.020]]) * 1000.0

@@ -14,10 +14,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from grc.backends.xpbd import constraints as cons
-from grc.backends.xpbd import contact
-from grc.backends.xpbd.mesh import build_mesh, ccw, signed_area, triangle_areas
-from grc.errors import BackendError
+from grc.backends.sim.xpbd import constraints as cons
+from grc.backends.sim.xpbd import contact
+from grc.backends.sim.xpbd.mesh import build_mesh, ccw, signed_area, triangle_areas
+from grc.core.errors import BackendError
 
 G_MM = 9810.0  # gravity, mm / s^2
 
@@ -95,7 +95,7 @@ class XpbdFoam:
     Attributes
     ----------
     mesh : Mesh
-        The concatenated block meshes (``grc.backends.xpbd.mesh.Mesh``).
+        The concatenated block meshes (``grc.backends.sim.xpbd.mesh.Mesh``).
     rest : (n, 2) array
         Vertex rest positions, mm.
     triangles : (t, 3) int array

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from grc.errors import BackendError
+from grc.core.errors import BackendError
 
 
 def ccw(polygon) -> np.ndarray:

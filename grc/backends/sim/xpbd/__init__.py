@@ -90,7 +90,7 @@ in ``contact.py`` or ``constraints.py`` is not seen by a cached caller in
 where the package folder is read-only.
 """
 
-from grc.backends.xpbd.mesh import BlockMesh, Mesh, build_mesh, mesh_block
-from grc.backends.xpbd.solver import FoamMaterial, XpbdFoam, XpbdSettings
+from grc.backends.sim.xpbd.mesh import BlockMesh, Mesh, build_mesh, mesh_block
+from grc.backends.sim.xpbd.solver import FoamMaterial, XpbdFoam, XpbdSettings
 
 __all__ = ["BlockMesh", "FoamMaterial", "Mesh", "XpbdFoam", "XpbdSettings", "build_mesh", "mesh_block"]
