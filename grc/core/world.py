@@ -20,14 +20,38 @@ class Material:
     ``sensitivity``: the planner's cost weight per mm^2 of footprint overlap (>= 0).
     ``deformability``: in ``[0, 1]``; 0 is rigid (impassable, no cost), above 0 the
     block deforms and costs ``sensitivity`` per mm^2 of overlap.
-    ``stiffness``, ``damping``: the sim's spring stiffness and damping as multiples of
-    its calibrated foam (dimensionless, > 0).
+    ``youngs_modulus``: the foam's Young's modulus E, Pa (> 0; 30 kPa: the soft
+    polyurethane foam of the test bed, the value the sim's lattice is calibrated to).
+    ``stiffness``: a dimensionless multiplier (> 0) on ``youngs_modulus``: the block's
+    modulus is ``stiffness * youngs_modulus`` Pa. It stays a multiplier so the
+    ``stiffness`` perturbation (``factor``) and the shipped scenarios keep their meaning
+    while E is stated in Pa; the pymunk and quasistatic lattices scale their springs by
+    ``stiffness * youngs_modulus / 30 kPa``, the xpbd model uses E itself.
+    ``poisson_ratio``: nu, in ``[0, 0.5)`` (xpbd; 0.3 for open-cell foam).
+    ``damping``: dimensionless multiple (> 0) of the calibrated damping: the lattice
+    springs' damping; xpbd removes ``0.1 * damping`` of each vertex's velocity per
+    substep (capped at 0.9).
+    ``friction``: robot-foam Coulomb coefficient (>= 0, xpbd; the pymunk lattice takes
+    ``backend.sim.friction``, 0, because friction folds it).
+    ``table_friction``: foam-table Coulomb coefficient (>= 0, xpbd; physically tiny).
+    ``glue``: stiffness of the glue holding the block to the table, in units of
+    ``mu / block height`` per unit footprint (>= 0, xpbd; 0: not glued, free to slide).
     """
 
     sensitivity: float = 1.0
     deformability: float = 1.0
     stiffness: float = 1.0
     damping: float = 1.0
+    youngs_modulus: float = 30e3
+    poisson_ratio: float = 0.3
+    friction: float = 0.3
+    table_friction: float = 0.5
+    glue: float = 1.0
+
+    @property
+    def modulus(self) -> float:
+        """The block's Young's modulus in use, ``stiffness * youngs_modulus``, Pa."""
+        return self.stiffness * self.youngs_modulus
 
     @property
     def rigid(self) -> bool:

@@ -154,12 +154,21 @@ class MaterialSpec:
     deformability: float = 1.0
     stiffness: float = 1.0
     damping: float = 1.0
+    youngs_modulus: float = 30e3  # Pa; see grc.core.world.Material for these fields
+    poisson_ratio: float = 0.3
+    friction: float = 0.3
+    table_friction: float = 0.5
+    glue: float = 1.0
 
     def __post_init__(self):
         require(self.sensitivity >= 0, "sensitivity", "must be >= 0")
         require(0 <= self.deformability <= 1, "deformability", "must be in [0, 1] (0 = rigid)")
         require(self.stiffness > 0, "stiffness", "must be > 0")
         require(self.damping > 0, "damping", "must be > 0")
+        require(self.youngs_modulus > 0, "youngs_modulus", f"must be > 0 Pa, got {self.youngs_modulus}")
+        require(0 <= self.poisson_ratio < 0.5, "poisson_ratio", f"must be in [0, 0.5), got {self.poisson_ratio}")
+        for name in ("friction", "table_friction", "glue"):
+            require(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)

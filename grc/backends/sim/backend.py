@@ -5,8 +5,9 @@
 - ``lattice``: each deformable block of the *real* world as an anchored spring lattice
   (the calibrated foam);
 - a foam engine chosen by ``backend.sim.model`` from ``ENGINES``: ``pymunk`` (default,
-  ``pymunk_foam``: dynamics) or ``quasistatic`` (``quasistatic``: equilibrium per pose,
-  no pymunk);
+  ``pymunk_foam``: dynamics), ``quasistatic`` (``quasistatic``: equilibrium per pose,
+  no pymunk) or ``xpbd`` (``xpbd_foam`` over the ``xpbd`` package: a crushable
+  triangle-mesh foam);
 - ``camera``: the frame the controller sees.
 
 Rigid obstacles have no physics (the robot is held by the PR2 and would not stop): they
@@ -188,8 +189,18 @@ def _quasistatic(x: EngineInputs):
     return QuasiStaticFoam(x.settings, x.foam, x.spacing, x.radius, x.dt, x.body), lattice_mesh(x.foam)
 
 
+def _xpbd(x: EngineInputs):
+    from grc.backends.sim.xpbd_foam import build_engine
+
+    return build_engine(x)
+
+
 # ``backend.sim.model`` -> factory; each imports its engine module only when chosen.
-ENGINES: dict[str, Callable[[EngineInputs], tuple[Any, Mesh]]] = {"pymunk": _pymunk, "quasistatic": _quasistatic}
+ENGINES: dict[str, Callable[[EngineInputs], tuple[Any, Mesh]]] = {
+    "pymunk": _pymunk,
+    "quasistatic": _quasistatic,
+    "xpbd": _xpbd,
+}
 
 
 # --------------------------------------------------------------------------------------

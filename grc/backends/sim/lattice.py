@@ -193,7 +193,7 @@ def build_foam(world, spacing_mm: float, radius_mm: float) -> Foam:
         st.append(lat.structural + offset)
         sh.append(lat.shear + offset)
         tr.append(lat.triangles + offset)
-        stiff.append(material.stiffness)
+        stiff.append(material.stiffness * material.youngs_modulus / 30e3)  # E / the calibrated 30 kPa
         damp.append(material.damping)
         outline = resample_polygon(poly, min(2.0, spacing_mm / 2))
         edge = np.flatnonzero(lat.boundary) if lat.boundary.any() else np.arange(len(lat.rest))

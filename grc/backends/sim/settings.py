@@ -103,9 +103,33 @@ class SimSettings:
     recover). Triangles inverted under the robot (one-sided passes along a wall of 1 cm
     and more) are counted in ``Frame.truth["inverted_triangles"]``; they unfold when the
     robot leaves (measured: dents under 0.1 mm after 1.5 and 2 cm passes).
+
+    The xpbd model (``model: xpbd``, ``grc.backends.sim.xpbd``)
+    -----------------------------------------------------------
+    A crushable triangle-mesh foam (XPBD, fixed-corotated, plane stress) that takes its
+    material from ``materials.<name>`` (``youngs_modulus`` Pa x ``stiffness``,
+    ``poisson_ratio``, ``damping``, ``friction``, ``table_friction``, ``glue``). Of the
+    fields above it uses the motion fields and the actuator error; ``spacing``, ``dt``,
+    ``iterations``, the contact geometry, ``sleeping`` and the lattice guards are the
+    lattice's. Its own:
+    ``xpbd_spacing``: mesh size, m (10 mm: 5 mm needs more iterations and inverts).
+    ``xpbd_substep``: XPBD substep, s (20 ms; the foam's inertia is mass-scaled to it).
+    ``xpbd_max_travel``: largest travel of any robot point per substep, m (1 mm, under
+    a fifth of an element, so contact inside every iteration cannot be jumped).
+    ``xpbd_iterations``: solver iterations per substep (3).
+    ``xpbd_settle_steps``: substeps with the robot still after each move (5).
+    ``xpbd_block_height``: the foam blocks' height, m (50 mm; sets the triangles'
+    volume, so the force per mm of intrusion).
+    ``xpbd_max_displacement``: a vertex further than this from rest stops the run, m
+    (0.2: foam carried ahead of a flat front goes up to 150 mm in a 10 mm gap drag).
+    ``xpbd_max_tunnel``: a vertex deeper than this inside the robot after a move stops
+    the run, m (contact keeps vertices on the robot's surface; 5 mm is half an element).
+    ``xpbd_fold_check``: stop the run when a triangle stays inverted in a block the
+    robot does not touch (transient inversions round a robot corner heal in 5
+    substeps; the count is ``Frame.truth["inverted_triangles"]``).
     """
 
-    model: Literal["pymunk", "quasistatic"] = "pymunk"
+    model: Literal["pymunk", "quasistatic", "xpbd"] = "pymunk"
     spacing: float = 0.01
     dt: float | None = None
     iterations: int = 4
@@ -124,6 +148,15 @@ class SimSettings:
     max_particle_speed: float = 10.0
     max_displacement: float = 0.04
     fold_check: bool = True
+    xpbd_spacing: float = 0.01
+    xpbd_substep: float = 0.02
+    xpbd_max_travel: float = 0.001
+    xpbd_iterations: int = 3
+    xpbd_settle_steps: int = 5
+    xpbd_block_height: float = 0.05
+    xpbd_max_displacement: float = 0.2
+    xpbd_max_tunnel: float = 0.005
+    xpbd_fold_check: bool = True
 
     def __post_init__(self) -> None:
         require(0.002 <= self.spacing <= 0.05, "spacing", f"must be in [0.002, 0.05] m, got {self.spacing}")
@@ -170,6 +203,17 @@ class SimSettings:
             f"must exceed twice max_speed ({2 * self.max_speed} m/s), got {self.max_particle_speed}",
         )
         require(self.max_displacement > 0.0, "max_displacement", f"must be > 0 m, got {self.max_displacement}")
+        require(0.002 <= self.xpbd_spacing <= 0.05, "xpbd_spacing", f"must be in [0.002, 0.05] m, got {self.xpbd_spacing}")
+        require(0.0 < self.xpbd_substep <= 0.1, "xpbd_substep", f"must be in (0, 0.1] s, got {self.xpbd_substep}")
+        require(
+            0.0 < self.xpbd_max_travel <= 0.5 * self.xpbd_spacing,
+            "xpbd_max_travel",
+            f"must be in (0, xpbd_spacing / 2] m, got {self.xpbd_max_travel}",
+        )
+        require(1 <= self.xpbd_iterations <= 100, "xpbd_iterations", f"must be in [1, 100], got {self.xpbd_iterations}")
+        require(self.xpbd_settle_steps >= 0, "xpbd_settle_steps", f"must be >= 0, got {self.xpbd_settle_steps}")
+        for name in ("xpbd_block_height", "xpbd_max_displacement", "xpbd_max_tunnel"):
+            require(getattr(self, name) > 0.0, name, f"must be > 0 m, got {getattr(self, name)}")
 
     @property
     def radius(self) -> float:

@@ -1,0 +1,174 @@
+"""The xpbd foam model in the sim backend (``backend.sim.model: xpbd``): wiring, materials
+with units, guards, deep pushes through the backend, physics checks. The engine's own
+tests are tests/test_xpbd.py."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from grc.backends import load_scenario as load
+from grc.backends import make_backend
+from grc.backends.check import check_backend
+from grc.backends.sim.backend import SimBackend
+from grc.backends.sim.xpbd_foam import foam_material
+from grc.cli.main import main
+from grc.core.errors import BackendError
+from grc.core.world import Material
+from grc.logs import read_run, summaries
+
+ROOT = Path(__file__).resolve().parents[1]
+QUICK = ROOT / "scenarios" / "quick.yaml"
+STILL = (0.0, 0.0, 0.0)
+
+
+def _with_materials(scenario, **fields):
+    """``scenario`` with every material of its real world changed by ``fields``."""
+    real = scenario.real
+    return replace(scenario, real=replace(real, materials={k: replace(m, **fields) for k, m in real.materials.items()}))
+
+
+def _scenario_file(tmp_path: Path, source: Path, **sim) -> Path:
+    data = yaml.safe_load(source.read_text())
+    data.setdefault("backend", {"name": "sim"})
+    data["backend"]["sim"] = {**data["backend"].get("sim", {}), **sim}
+    out = tmp_path / source.name
+    out.write_text(yaml.safe_dump(data))
+    return out
+
+
+# --------------------------------------------------------------------------- wiring
+
+
+def test_check_backend_passes_xpbd():
+    scenario = load(QUICK)
+    assert check_backend(make_backend("sim", scenario, model="xpbd"), scenario) == []
+
+
+def test_xpbd_frames_draw_each_block_from_its_boundary_loop():
+    scenario = load(QUICK)
+    backend = SimBackend(scenario, model="xpbd", actuator_noise_std=STILL)
+    first = backend.reset(0)
+    assert first.truth["compressed_mm2"] == pytest.approx(0.0, abs=1e-6)
+    foam = np.all(np.abs(first.image.astype(int) - scenario.camera.foam_bgr) < 40, axis=2).sum()
+    area = sum(backend._foam.area)  # mm^2 at 1 px/mm
+    assert foam == pytest.approx(area, rel=0.02)
+    for y in np.arange(0.03, 0.12, 0.005):  # into the narrowed, offset gap: a one-sided dent
+        backend.move_to([0.12, y, 0.0])
+    frame = backend.capture()
+    t = frame.truth
+    assert t["penetration_mm2"] > 300 and t["compressed_mm2"] > 150
+    assert t["inverted_triangles"] == 0 and t["max_displacement_m"] > 0.005
+    seen = np.all(np.abs(frame.image.astype(int) - scenario.camera.foam_bgr) < 40, axis=2).sum()
+    # The camera loses what the outlines lost, plus about 2 % of the block: cv2 fills the
+    # rest polygon's near-axis-aligned edges (on pixel centres once inset) a row too
+    # wide, the deformed outline's not (here 616 px against 472 mm^2).
+    assert t["compressed_mm2"] < foam - seen < t["compressed_mm2"] + 0.03 * area
+
+
+def test_quick_scenario_runs_with_xpbd_through_the_cli(tmp_path):
+    path = _scenario_file(tmp_path, QUICK, model="xpbd")
+    out = tmp_path / "logs"
+    r = CliRunner().invoke(main, ["run", str(path), "--runs", "1", "--out", str(out), "--quiet", "--workers", "1",
+                                  "--controller", "open-loop", "--controller", "grc-one-step"])
+    assert r.exit_code == 0, r.output
+    runs = sorted(out.rglob("run-*.mcap"))
+    assert len(runs) == 2
+    for p in runs:
+        log = read_run(p)
+        assert log.summary["status"] == "complete", log.summary
+        assert log.meta["scenario"]["backend"]["sim"]["model"] == "xpbd"
+        assert len(log.steps) == log.summary["steps"] > 10
+        assert log.summary["total_cost"] == pytest.approx(sum(s["cost"] for s in log.steps), rel=1e-6)
+    table = summaries(out)
+    assert len(table) == 2
+
+
+# --------------------------------------------------------------------------- materials
+
+
+def test_stiffness_multiplies_youngs_modulus():
+    a = foam_material(Material(stiffness=2.0, youngs_modulus=30e3, poisson_ratio=0.2, damping=3.0, friction=0.1))
+    assert a.youngs_modulus == 60e3 and a.poisson_ratio == 0.2 and a.friction == 0.1
+    assert a.damping == pytest.approx(0.3)
+    assert foam_material(Material(damping=50.0)).damping == 0.9  # capped
+
+
+def _push(scenario, depth_mm: float, **options) -> SimBackend:
+    """The quick scenario's robot driven straight up at x = 0.04 into block L's lower face."""
+    backend = SimBackend(scenario, model="xpbd", actuator_noise_std=STILL, **options)
+    backend.reset(0)
+    face = float(np.min(scenario.real.block("L").polygon[:, 1]))
+    for y in np.arange(face - 0.065, face - 0.06 + depth_mm / 1e3 + 1e-9, 0.005):
+        backend.move_to([0.04, y, 0.0])
+    return backend
+
+
+def test_the_same_modulus_two_ways_is_the_same_foam():
+    scenario = load(QUICK)
+    a = _push(_with_materials(scenario, stiffness=2.0, youngs_modulus=30e3), 15)
+    b = _push(_with_materials(scenario, stiffness=1.0, youngs_modulus=60e3), 15)
+    np.testing.assert_array_equal(a._engine.positions(), b._engine.positions())
+
+
+def test_a_stiffer_foam_pushes_back_harder_and_dents_the_same():
+    scenario = load(QUICK)
+    soft = _push(_with_materials(scenario, youngs_modulus=30e3), 15)
+    hard = _push(_with_materials(scenario, youngs_modulus=90e3), 15)
+    f_soft = np.linalg.norm(soft._engine.foam.reaction_force())
+    f_hard = np.linalg.norm(hard._engine.foam.reaction_force())
+    assert 2.0 < f_hard / f_soft < 4.0  # linear in E (the glue scales with mu too)
+    # What the camera measures is set by the footprint, not by E.
+    assert hard.capture().truth["compressed_mm2"] == pytest.approx(soft.capture().truth["compressed_mm2"], rel=0.2)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("youngs_modulus", 0.0, "youngs_modulus"),
+    ("poisson_ratio", 0.5, "poisson_ratio"),
+    ("friction", -0.1, "friction"),
+    ("glue", -1.0, "glue"),
+])
+def test_bad_material_fields_are_refused(tmp_path, field, value, message):
+    data = yaml.safe_load(QUICK.read_text())
+    data["materials"]["foam"][field] = value
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(data))
+    r = CliRunner().invoke(main, ["scenarios", "validate", str(path)])
+    assert r.exit_code == 2 and message in r.output and "Traceback" not in r.output
+
+
+# --------------------------------------------------------------------------- guards
+
+
+def test_displacement_guard_names_the_block():
+    with pytest.raises(BackendError, match=r"block 'L' is \d+ mm from rest \(xpbd_max_displacement 5 mm\)"):
+        _push(load(QUICK), 25, xpbd_max_displacement=0.005)
+
+
+def test_tunnel_guard_names_the_block():
+    backend = _push(load(QUICK), 10)
+    engine = backend._engine
+    robot_centre = engine.pose()[:2] + np.array([0.0, 10.0])  # inside the L's arm
+    i = int(np.argmin(np.linalg.norm(engine.foam.rest - robot_centre, axis=1)))
+    engine.foam._x[i] = robot_centre
+    with pytest.raises(BackendError, match=r"block 'L' is [\d.]+ mm inside the robot .*tunnelled"):
+        engine._check()
+
+
+def test_fold_guard_fires_only_away_from_the_robot():
+    backend = _push(load(QUICK), 10)
+    engine = backend._engine
+    f = engine.foam
+    far = int(np.argmax(f.rest[:, 0] * (f.block == 1)))  # block R's far corner, away from the robot
+    tri = np.flatnonzero(np.any(f.triangles == far, axis=1))[0]
+    a, b, c = f.triangles[tri]
+    f._x[a], f._x[b] = f._x[b].copy(), f._x[a].copy()  # swap two corners: inverted
+    with pytest.raises(BackendError, match=r"stayed folded in block\(s\) 'R'"):
+        engine._check()
+    engine.settings = replace(engine.settings, xpbd_fold_check=False)
+    engine._check()
