@@ -172,3 +172,72 @@ def test_fold_guard_fires_only_away_from_the_robot():
         engine._check()
     engine.settings = replace(engine.settings, xpbd_fold_check=False)
     engine._check()
+
+
+# --------------------------------------------------------------------------- range
+
+
+def test_deep_scenario_completes_end_to_end(tmp_path):
+    """scenarios/deep.yaml (gap C1-C2 of 15 mm: 32.5 mm crushed a side) completes open
+    loop, the deepest controller, and its logs read back."""
+    out = tmp_path / "logs"
+    r = CliRunner().invoke(main, ["run", str(ROOT / "scenarios" / "deep.yaml"), "--runs", "1", "--out", str(out),
+                                  "--quiet", "--workers", "1", "--controller", "open-loop"])
+    assert r.exit_code == 0, r.output
+    (run,) = sorted(out.rglob("run-*.mcap"))
+    log = read_run(run)
+    assert log.summary["status"] == "complete", log.summary["reason"]
+    assert log.summary["peak_penetration"] > 0.03  # m: it did crush past 30 mm
+
+
+# --------------------------------------------------------------------------- physics
+
+
+def camera_and_truth(scenario, states, seed: int = 3, **options):
+    """Per state: the cost the camera measures (reference foam pixels minus foam pixels
+    now, mm^2 at 1 px/mm), ``compressed_mm2`` and ``penetration_mm2``."""
+    backend = SimBackend(scenario, model="xpbd", **options)
+    colour = scenario.camera.foam_bgr
+    foam = lambda image: int((np.abs(image.astype(np.int32) - np.array(colour)).sum(axis=2) < 40).sum())  # noqa: E731
+    reference = foam(backend.reset(seed).image)
+    cam, compressed, pen = [], [], []
+    for state in states:
+        backend.move_to(state)
+        frame = backend.capture()
+        cam.append(reference - foam(frame.image))
+        compressed.append(frame.truth["compressed_mm2"])
+        pen.append(frame.truth["penetration_mm2"])
+    return np.array(cam, float), np.array(compressed), np.array(pen)
+
+
+CORRELATION_PATH = [[0.12, y, 0.0] for y in np.arange(0.03, 0.2, 0.005)]  # the quick gap, open loop
+
+
+def test_camera_cost_follows_the_foam_per_state():
+    """The per-state cost the camera measures follows the foam's deformation on a short
+    path (the quick scenario's narrowed gap, open loop) and comes back with it."""
+    cam, compressed, pen = camera_and_truth(load(QUICK), CORRELATION_PATH)
+    assert compressed.max() > 300 and abs(compressed[-1]) < 20  # it dented and recovered
+    assert np.corrcoef(cam, compressed)[0, 1] >= 0.8  # measured 0.86
+    assert np.corrcoef(cam, pen)[0, 1] >= 0.6  # measured 0.68: carried foam is not compressed
+
+
+@pytest.mark.xfail(strict=True, reason="no self-contact: the outline folds over itself where foam is carried "
+                   "ahead of the robot's flat front; the shoelace area counts the fold twice, the camera once")
+def test_camera_versus_truth_correlation_reaches_099():
+    cam, compressed, _ = camera_and_truth(load(QUICK), CORRELATION_PATH)
+    assert np.corrcoef(cam, compressed)[0, 1] >= 0.99
+
+
+def test_energy_does_not_grow_at_rest():
+    backend = _push(load(QUICK), 20)
+    foam = backend._engine.foam
+    pose = backend._engine.pose()
+    energies = [foam.energy()]
+    for _ in range(30):  # the robot held still: the foam only settles
+        backend.move_to([pose[0] / 1e3, pose[1] / 1e3, pose[2]])
+        energies.append(foam.energy())
+    e = np.array(energies)
+    assert e[0] > 0.01  # J: a real dent
+    assert np.all(np.diff(e) <= 1e-6 + 1e-3 * e[:-1])
+    assert e[-1] <= e[0]
