@@ -4,6 +4,7 @@
     python bench/bench_xpbd.py --fresh-cache   # a new, empty numba cache: cold compile
     python bench/bench_xpbd.py --world model   # the model world instead of the real one
     python bench/bench_xpbd.py --physics       # also the physics figures (push, stiffness, gap)
+    python bench/bench_xpbd.py --backend       # also through the SimBackend: xpbd vs pymunk
 
 Builds the paper scenario's eight real foam blocks (E = 30 kPa x the material's
 ``stiffness``), executes the planner's path open loop (no camera, no controller, no
@@ -39,7 +40,7 @@ MM_PER_M = 1000.0
 
 def planned_states(scenario) -> np.ndarray:
     """The planner's path for the scenario (as bench/bench_sim.py), metres and radians."""
-    from grc.plans import plan_scenario
+    from grc.plan import plan_scenario
 
     return np.asarray(plan_scenario(scenario).states, dtype=float)
 
@@ -174,18 +175,35 @@ def gap_figures() -> None:
         print(f"  after {n} settle substeps: residual {left:.3f} mm")
 
 
+def backend_physics(scenario, states: np.ndarray, model: str, repeat: int) -> list[float]:
+    """CPU seconds of ``move_to`` summed over the path (the backend's physics: engine,
+    guards, the rigid-path check; no camera), per execution through ``SimBackend``."""
+    from grc.backends.sim.backend import SimBackend
+
+    backend = SimBackend(scenario, model=model)
+    out = []
+    for seed in range(repeat + 1):
+        backend.reset(seed)
+        t = time.process_time()
+        for state in states[1:]:
+            backend.move_to(state)
+        out.append(time.process_time() - t)
+    return out[1:]  # the first pays the numba cache load
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fresh-cache", action="store_true", help="compile into a new, empty numba cache")
     parser.add_argument("--world", choices=("real", "model"), default="real")
     parser.add_argument("--repeat", type=int, default=5, help="warm executions after the first")
     parser.add_argument("--physics", action="store_true", help="also print the physics figures")
+    parser.add_argument("--backend", action="store_true", help="also time move_to through the SimBackend")
     args = parser.parse_args()
     if args.fresh_cache:
         os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="xpbd-numba-")
     t = time.process_time()
     from grc.backends.sim.xpbd import XpbdFoam  # noqa: F401 - the import is timed
-    from grc.scenario import load
+    from grc.backends import load_scenario as load
 
     import_s = time.process_time() - t
     scenario = load(ROOT / "scenarios" / "paper.yaml")
@@ -207,6 +225,11 @@ def main() -> None:
     print(f"per execution: peak reaction {best['force_n']:.1f} N, max displacement {best['disp_mm']:.1f} mm, "
           f"peak displaced area {best['area_mm2']:.0f} mm^2, inverted triangles {best['inverted']}, "
           f"vertices inside the robot {best['inside']}")
+    if args.backend:
+        for model in ("xpbd", "pymunk", "quasistatic"):
+            runs = backend_physics(scenario, states, model, args.repeat)
+            print(f"SimBackend model {model}: move_to CPU s per paper path: best {min(runs):.3f}, "
+                  f"median {float(np.median(runs)):.3f} ({len(runs)} executions, warm)")
     if args.physics:
         print("\nfull-width push into an 80 x 80 mm block, far edge pinned:")
         push_figures(1.0)

@@ -168,6 +168,9 @@ def test_fold_guard_fires_only_away_from_the_robot():
     tri = np.flatnonzero(np.any(f.triangles == far, axis=1))[0]
     a, b, c = f.triangles[tri]
     f._x[a], f._x[b] = f._x[b].copy(), f._x[a].copy()  # swap two corners: inverted
+    assert not f._awake[1]  # a sleeping block is exactly at rest: the guards skip it
+    engine._check()
+    f._awake[1] = True
     with pytest.raises(BackendError, match=r"stayed folded in block\(s\) 'R'"):
         engine._check()
     engine.settings = replace(engine.settings, xpbd_fold_check=False)
@@ -193,10 +196,10 @@ def test_deep_scenario_completes_end_to_end(tmp_path):
 # --------------------------------------------------------------------------- physics
 
 
-def camera_and_truth(scenario, states, seed: int = 3, **options):
+def camera_and_truth(scenario, states, seed: int = 3, model: str = "xpbd", **options):
     """Per state: the cost the camera measures (reference foam pixels minus foam pixels
     now, mm^2 at 1 px/mm), ``compressed_mm2`` and ``penetration_mm2``."""
-    backend = SimBackend(scenario, model="xpbd", **options)
+    backend = SimBackend(scenario, model=model, **options)
     colour = scenario.camera.foam_bgr
     foam = lambda image: int((np.abs(image.astype(np.int32) - np.array(colour)).sum(axis=2) < 40).sum())  # noqa: E731
     reference = foam(backend.reset(seed).image)

@@ -32,7 +32,13 @@ from grc.backends.sim.lattice import MM_PER_M
 from grc.backends.sim.settings import SimSettings
 from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam, XpbdSettings
 from grc.core.errors import BackendError
-from grc.core.geometry import counter_clockwise, nearest_on_boundary, points_in_polygon, transform_points
+from grc.core.geometry import (
+    counter_clockwise,
+    nearest_on_boundary,
+    points_in_polygon,
+    transform_points,
+    triangle_areas,
+)
 
 XPBD_DAMPING = 0.1  # velocity fraction removed per substep at ``Material.damping`` = 1
 MAX_DAMPING = 0.9  # cap: a vertex keeps at least a tenth of its velocity per substep
@@ -119,21 +125,27 @@ class XpbdEngine:
     # ---------------------------------------------------------------- guards
 
     def _check(self) -> None:
+        """The guards (module docstring) over the blocks not asleep: a sleeping block is
+        exactly at rest."""
         s, f = self.settings, self.foam
         x = f.positions()
         if not np.all(np.isfinite(x)):
             raise BackendError("xpbd: the simulation exploded (vertex positions are not finite)")
-        disp = np.linalg.norm(x - f.rest, axis=1)
-        worst = int(np.argmax(disp)) if len(disp) else 0
-        if len(disp) and disp[worst] > s.xpbd_max_displacement * MM_PER_M:
+        awake = f._awake  # the engine's active set after the move (read only)
+        if not awake.any():
+            return
+        verts = np.flatnonzero(awake[f.block])
+        disp = np.linalg.norm(x[verts] - f.rest[verts], axis=1)
+        worst = int(np.argmax(disp))
+        if disp[worst] > s.xpbd_max_displacement * MM_PER_M:
             raise BackendError(
-                f"xpbd: a vertex of block {self.names[f.block[worst]]!r} is {disp[worst]:.0f} mm from rest "
+                f"xpbd: a vertex of block {self.names[f.block[verts[worst]]]!r} is {disp[worst]:.0f} mm from rest "
                 f"(xpbd_max_displacement {s.xpbd_max_displacement * MM_PER_M:.0f} mm): foam carried or flung "
                 "further than foam goes"
             )
         robot = transform_points(f.pose(), self.body)
         lo, hi = robot.min(axis=0), robot.max(axis=0)
-        near = np.flatnonzero(np.all((x >= lo) & (x <= hi), axis=1))
+        near = verts[np.all((x[verts] >= lo) & (x[verts] <= hi), axis=1)]
         if len(near):
             inside = near[points_in_polygon(x[near], robot)]
             if len(inside):
@@ -145,10 +157,11 @@ class XpbdEngine:
                         f"robot (xpbd_max_tunnel {s.xpbd_max_tunnel * MM_PER_M:.0f} mm): it tunnelled"
                     )
         if s.xpbd_fold_check and len(f.triangles):
-            inverted = f.signed_areas() <= 0.0
+            tris = f.triangles[awake[f.mesh.tri_block]]
+            inverted = triangle_areas(x, tris) <= 0.0
             if inverted.any():
                 grow = s.xpbd_spacing * MM_PER_M
-                tri_block = f.block[f.triangles[inverted, 0]]
+                tri_block = f.block[tris[inverted, 0]]
                 folded = sorted({int(b) for b in tri_block} - self._touched(x, lo - grow, hi + grow))
                 if folded:
                     raise BackendError(
