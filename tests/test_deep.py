@@ -244,3 +244,13 @@ def test_energy_does_not_grow_at_rest():
     assert e[0] > 0.01  # J: a real dent
     assert np.all(np.diff(e) <= 1e-6 + 1e-3 * e[:-1])
     assert e[-1] <= e[0]
+
+
+@pytest.mark.parametrize("field, value", [
+    ("xpbd_spacing", 0.001), ("xpbd_substep", 0.0), ("xpbd_max_travel", 0.006), ("xpbd_iterations", 0),
+    ("xpbd_settle_steps", -1), ("xpbd_max_displacement", 0.0), ("xpbd_max_tunnel", -0.001), ("model", "mujoco"),
+])
+def test_bad_xpbd_settings_are_refused(tmp_path, field, value):
+    path = _scenario_file(tmp_path, QUICK, **{field: value})
+    r = CliRunner().invoke(main, ["scenarios", "validate", str(path)])
+    assert r.exit_code == 2 and field in r.output and "Traceback" not in r.output

@@ -41,7 +41,14 @@ class SimSettings:
     ``model``: how the foam lattice is solved. ``pymunk``: dynamics (mass, damped
     springs, contacts), the design card's choice. ``quasistatic``: the linearized lattice
     solved for equilibrium at each pose with frictionless contact; path-independent, so
-    it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. pymunk's
+    it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. ``xpbd``: a
+    crushable triangle-mesh foam (below) that survives what the lattices cannot (a 10 mm gap for
+    the 80 mm robot, 32.5 mm a side in scenarios/deep.yaml; 0 of 10 paper executions with
+    gap C1-C2 at 40 or 10 mm aborted, against 10 of 10 with pymunk). It is not the
+    default: on the paper scenario it reproduces the claims (cost vs open loop 0.81 zero-
+    step, 0.61 one-step, 0.83 damped; pymunk 0.68, 0.51, 0.71) but its camera cost tracks
+    the planner's overlap cost less closely (correlation 0.94 against pymunk's 0.99 on
+    the paper path) and its outlines can fold over themselves (no self-contact). pymunk's
     lattice is crushed by one-sided penetrations along a wall well beyond 2 cm: open-loop
     runs of the paper scenario (2.5 cm in passage 3) complete at the defaults (15 of 15
     seeds) but not at 7.5 or 5 mm, nor with dt 7.5 ms (1 of 5 aborted) or without
@@ -203,7 +210,9 @@ class SimSettings:
             f"must exceed twice max_speed ({2 * self.max_speed} m/s), got {self.max_particle_speed}",
         )
         require(self.max_displacement > 0.0, "max_displacement", f"must be > 0 m, got {self.max_displacement}")
-        require(0.002 <= self.xpbd_spacing <= 0.05, "xpbd_spacing", f"must be in [0.002, 0.05] m, got {self.xpbd_spacing}")
+        require(
+            0.002 <= self.xpbd_spacing <= 0.05, "xpbd_spacing", f"must be in [0.002, 0.05] m, got {self.xpbd_spacing}"
+        )
         require(0.0 < self.xpbd_substep <= 0.1, "xpbd_substep", f"must be in (0, 0.1] s, got {self.xpbd_substep}")
         require(
             0.0 < self.xpbd_max_travel <= 0.5 * self.xpbd_spacing,

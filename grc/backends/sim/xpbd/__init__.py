@@ -8,6 +8,8 @@ Mueller and Chentanez 2016): constraints projected Gauss-Seidel with compliance,
 stiff foam needs no tiny time step, contact is a position projection (nothing
 tunnels), and a floor on each triangle's area keeps deep pushes from inverting it.
 Measured basis: ``deep-foam.md`` (research notes of the project).
+The sim backend runs it with ``backend.sim.model: xpbd`` (``grc.backends.sim.xpbd_foam``:
+materials from the scenario, boundary-loop outlines for the camera, the abort guards).
 
 Units
 -----
