@@ -49,11 +49,6 @@ class Material:
     glue: float = 1.0
 
     @property
-    def modulus(self) -> float:
-        """The block's Young's modulus in use, ``stiffness * youngs_modulus``, Pa."""
-        return self.stiffness * self.youngs_modulus
-
-    @property
     def rigid(self) -> bool:
         return self.deformability == 0.0
 
