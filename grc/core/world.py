@@ -26,21 +26,49 @@ class Material:
         In ``[0, 1]``, dimensionless; 0 is rigid (impassable, no cost), above 0 the
         block deforms and costs ``sensitivity`` per mm^2 of overlap.
     stiffness : float
-        The sim's spring stiffness as a multiple of its calibrated foam (dimensionless, > 0).
+        Dimensionless multiplier (> 0) on ``youngs_modulus``: the block's modulus is
+        ``stiffness * youngs_modulus`` Pa. It stays a multiplier so the ``stiffness``
+        perturbation and the shipped scenarios keep their meaning while E is stated in
+        Pa; the pymunk and quasistatic lattices scale their springs by
+        ``stiffness * youngs_modulus / 30 kPa``, the xpbd model uses E itself.
     damping : float
-        The sim's spring damping as a multiple of its calibrated foam (dimensionless, > 0).
+        Dimensionless multiple (> 0) of the calibrated damping: the lattice springs'
+        damping; xpbd removes ``0.1 * damping`` of each vertex's velocity per substep
+        (capped at 0.9).
+    youngs_modulus : float
+        The foam's Young's modulus E, Pa (> 0; 30 kPa: the soft polyurethane foam of the
+        test bed, the value the sim's lattice is calibrated to).
+    poisson_ratio : float
+        nu, dimensionless, in ``[0, 0.5)`` (xpbd; 0.3 for open-cell foam).
+    friction : float
+        Robot-foam Coulomb coefficient, dimensionless (>= 0, xpbd; the pymunk lattice
+        takes ``backend.sim.friction``, 0, because friction folds it).
+    table_friction : float
+        Foam-table Coulomb coefficient, dimensionless (>= 0, xpbd; physically tiny).
+    glue : float
+        Stiffness of the glue holding the block to the table, in units of
+        ``mu / block height`` per unit footprint (>= 0, xpbd; 0: not glued, free to slide).
     """
 
     sensitivity: float = 1.0
     deformability: float = 1.0
     stiffness: float = 1.0
     damping: float = 1.0
+    youngs_modulus: float = 30e3
+    poisson_ratio: float = 0.3
+    friction: float = 0.3
+    table_friction: float = 0.5
+    glue: float = 1.0
 
     def __post_init__(self):
         require(self.sensitivity >= 0, "sensitivity", "must be >= 0")
         require(0 <= self.deformability <= 1, "deformability", "must be in [0, 1] (0 = rigid)")
         require(self.stiffness > 0, "stiffness", "must be > 0")
         require(self.damping > 0, "damping", "must be > 0")
+        require(self.youngs_modulus > 0, "youngs_modulus", f"must be > 0 Pa, got {self.youngs_modulus}")
+        require(0 <= self.poisson_ratio < 0.5, "poisson_ratio", f"must be in [0, 0.5), got {self.poisson_ratio}")
+        for name in ("friction", "table_friction", "glue"):
+            require(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}")
 
     @property
     def rigid(self) -> bool:

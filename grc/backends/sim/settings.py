@@ -41,7 +41,14 @@ class SimSettings:
     ``model``: how the foam lattice is solved. ``pymunk``: dynamics (mass, damped
     springs, contacts), the design card's choice. ``quasistatic``: the linearized lattice
     solved for equilibrium at each pose with frictionless contact; path-independent, so
-    it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. pymunk's
+    it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. ``xpbd``: a
+    crushable triangle-mesh foam (below) that survives what the lattices cannot (a 10 mm gap for
+    the 80 mm robot, 32.5 mm a side in scenarios/deep.yaml; 0 of 10 paper executions with
+    gap C1-C2 at 40 or 10 mm aborted, against 10 of 10 with pymunk). It is not the
+    default: on the paper scenario it reproduces the claims (cost vs open loop 0.81 zero-
+    step, 0.61 one-step, 0.83 damped; pymunk 0.68, 0.51, 0.71) but its camera cost tracks
+    the planner's overlap cost less closely (correlation 0.94 against pymunk's 0.99 on
+    the paper path) and its outlines can fold over themselves (no self-contact). pymunk's
     lattice is crushed by one-sided penetrations along a wall well beyond 2 cm: open-loop
     runs of the paper scenario (2.5 cm in passage 3) complete at the defaults (15 of 15
     seeds) but not at 7.5 or 5 mm, nor with dt 7.5 ms (1 of 5 aborted) or without
@@ -103,9 +110,33 @@ class SimSettings:
     recover). Triangles inverted under the robot (one-sided passes along a wall of 1 cm
     and more) are counted in ``Frame.truth["inverted_triangles"]``; they unfold when the
     robot leaves (measured: dents under 0.1 mm after 1.5 and 2 cm passes).
+
+    The xpbd model (``model: xpbd``, ``grc.backends.sim.xpbd``)
+    -----------------------------------------------------------
+    A crushable triangle-mesh foam (XPBD, fixed-corotated, plane stress) that takes its
+    material from ``materials.<name>`` (``youngs_modulus`` Pa x ``stiffness``,
+    ``poisson_ratio``, ``damping``, ``friction``, ``table_friction``, ``glue``). Of the
+    fields above it uses the motion fields and the actuator error; ``spacing``, ``dt``,
+    ``iterations``, the contact geometry, ``sleeping`` and the lattice guards are the
+    lattice's. Its own:
+    ``xpbd_spacing``: mesh size, m (10 mm: 5 mm needs more iterations and inverts).
+    ``xpbd_substep``: XPBD substep, s (20 ms; the foam's inertia is mass-scaled to it).
+    ``xpbd_max_travel``: largest travel of any robot point per substep, m (1 mm, under
+    a fifth of an element, so contact inside every iteration cannot be jumped).
+    ``xpbd_iterations``: solver iterations per substep (3).
+    ``xpbd_settle_steps``: substeps with the robot still after each move (5).
+    ``xpbd_block_height``: the foam blocks' height, m (50 mm; sets the triangles'
+    volume, so the force per mm of intrusion).
+    ``xpbd_max_displacement``: a vertex further than this from rest stops the run, m
+    (0.2: foam carried ahead of a flat front goes up to 150 mm in a 10 mm gap drag).
+    ``xpbd_max_tunnel``: a vertex deeper than this inside the robot after a move stops
+    the run, m (contact keeps vertices on the robot's surface; 5 mm is half an element).
+    ``xpbd_fold_check``: stop the run when a triangle stays inverted in a block the
+    robot does not touch (transient inversions round a robot corner heal in 5
+    substeps; the count is ``Frame.truth["inverted_triangles"]``).
     """
 
-    model: Literal["pymunk", "quasistatic"] = "pymunk"
+    model: Literal["pymunk", "quasistatic", "xpbd"] = "pymunk"
     spacing: float = 0.01
     dt: float | None = None
     iterations: int = 4
@@ -124,6 +155,15 @@ class SimSettings:
     max_particle_speed: float = 10.0
     max_displacement: float = 0.04
     fold_check: bool = True
+    xpbd_spacing: float = 0.01
+    xpbd_substep: float = 0.02
+    xpbd_max_travel: float = 0.001
+    xpbd_iterations: int = 3
+    xpbd_settle_steps: int = 5
+    xpbd_block_height: float = 0.05
+    xpbd_max_displacement: float = 0.2
+    xpbd_max_tunnel: float = 0.005
+    xpbd_fold_check: bool = True
 
     def __post_init__(self) -> None:
         require(0.002 <= self.spacing <= 0.05, "spacing", f"must be in [0.002, 0.05] m, got {self.spacing}")
@@ -170,6 +210,19 @@ class SimSettings:
             f"must exceed twice max_speed ({2 * self.max_speed} m/s), got {self.max_particle_speed}",
         )
         require(self.max_displacement > 0.0, "max_displacement", f"must be > 0 m, got {self.max_displacement}")
+        require(
+            0.002 <= self.xpbd_spacing <= 0.05, "xpbd_spacing", f"must be in [0.002, 0.05] m, got {self.xpbd_spacing}"
+        )
+        require(0.0 < self.xpbd_substep <= 0.1, "xpbd_substep", f"must be in (0, 0.1] s, got {self.xpbd_substep}")
+        require(
+            0.0 < self.xpbd_max_travel <= 0.5 * self.xpbd_spacing,
+            "xpbd_max_travel",
+            f"must be in (0, xpbd_spacing / 2] m, got {self.xpbd_max_travel}",
+        )
+        require(1 <= self.xpbd_iterations <= 100, "xpbd_iterations", f"must be in [1, 100], got {self.xpbd_iterations}")
+        require(self.xpbd_settle_steps >= 0, "xpbd_settle_steps", f"must be >= 0, got {self.xpbd_settle_steps}")
+        for name in ("xpbd_block_height", "xpbd_max_displacement", "xpbd_max_tunnel"):
+            require(getattr(self, name) > 0.0, name, f"must be > 0 m, got {getattr(self, name)}")
 
     @property
     def radius(self) -> float:
