@@ -37,6 +37,26 @@ def footprint_kernels(footprint: np.ndarray, cell: float, headings: int, samples
 
     Cached per (footprint, cell, headings, samples): a Pareto sweep or an experiment plans
     one robot many times, and the kernels are a third of the cost volume's time.
+
+    Parameters
+    ----------
+    footprint : ndarray, shape (k, 2)
+        Footprint polygon in the robot frame, metres, about the robot's reference point.
+    cell : float
+        Grid cell side, metres.
+    headings : int
+        Number of lattice headings ``K``; kernel ``k`` is the footprint at ``theta = 2 pi k / K`` radians
+        (counter-clockwise).
+    samples : int
+        Strips per cell of the area-weighted coverage (:func:`grc.core.geometry.coverage`), >= 1.
+
+    Returns
+    -------
+    Footprints
+        ``kernels`` of shape ``(K, 2R + 1, 2R + 1)``, covered fraction per cell (dimensionless, in
+        ``[0, 1]``, read-only: shared through the cache), and ``radius`` ``R = ceil(reach / cell) + 1``
+        cells, ``reach`` being the footprint's farthest vertex from the reference point. The reference
+        point sits on the kernel's grid vertex ``(R, R)``, the corner of entry ``[R, R]`` nearest ``[0, 0]``.
     """
     fp = np.ascontiguousarray(footprint, dtype=float)
     return _footprint_kernels(fp.tobytes(), fp.shape, float(cell), int(headings), int(samples))
@@ -92,7 +112,33 @@ def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
 
 def cost_volume(world: World, footprint: np.ndarray, headings: int, grids: MaterialGrids | None = None,
                 kernels: Footprints | None = None) -> CostVolume:
-    """The cost of every state of the ``(headings, ny + 1, nx + 1)`` vertex lattice of ``world``."""
+    """The cost of every state of the ``(headings, ny + 1, nx + 1)`` vertex lattice of ``world``.
+
+    A state is invalid when any cell the footprint's kernel touches at all (coverage > 0) lies outside the
+    map or on a rigid cell. Overlaps below ``1e-6`` sensitivity-weighted cell areas are set to exactly 0
+    (DFT round-off), so free space costs 0.
+
+    Parameters
+    ----------
+    world : World
+        The map (``(ny, nx)`` cells of ``world.cell`` metres) and its blocks.
+    footprint : ndarray, shape (k, 2)
+        Footprint polygon in the robot frame, metres. Unused when ``kernels`` is given.
+    headings : int
+        Number of lattice headings ``K`` (heading ``k`` is ``2 pi k / K`` radians).
+    grids : MaterialGrids, optional
+        ``world`` rasterized, ``(ny, nx)``; default ``rasterize(world)``.
+    kernels : Footprints, optional
+        Per-heading footprint kernels; default ``footprint_kernels(footprint, world.cell, headings)``.
+        Must be built for ``world.cell`` and ``headings`` (not checked).
+
+    Returns
+    -------
+    CostVolume
+        ``cost[k, iy, ix]``, shape ``(K, ny + 1, nx + 1)``, for the pose ``(ix * cell, iy * cell, 2 pi k / K)``:
+        footprint overlap with foam weighted by each block's sensitivity, mm^2 (sensitivity 1), >= 0,
+        ``inf`` where invalid.
+    """
     grids = grids if grids is not None else rasterize(world)
     kernels = kernels if kernels is not None else footprint_kernels(footprint, world.cell, headings)
     ny, nx = world.shape
@@ -132,7 +178,27 @@ def cost_volume(world: World, footprint: np.ndarray, headings: int, grids: Mater
 
 
 def state_cost(world: World, footprint: np.ndarray, pose, samples: int = 16) -> float:
-    """Overlap cost of one pose (any pose, not only lattice states), mm^2. For checks."""
+    """Overlap cost of one pose (any pose, not only lattice states), mm^2. For checks.
+
+    Unlike :func:`cost_volume` it has no invalid states: rigid cells add nothing (they carry no
+    sensitivity) and the part of the footprint off the map is ignored, so the result is always finite.
+
+    Parameters
+    ----------
+    world : World
+        The map and its blocks; rasterized here with ``samples``.
+    footprint : ndarray, shape (k, 2)
+        Footprint polygon in the robot frame, metres.
+    pose : array_like, shape (3,)
+        ``[x, y, theta]`` in the world frame: metres, metres, radians.
+    samples : int
+        Strips per cell for both the footprint's and the world's coverage, >= 1.
+
+    Returns
+    -------
+    float
+        Footprint overlap with foam weighted by each block's sensitivity, mm^2 (sensitivity 1), >= 0.
+    """
     cov = coverage(transform_points(pose, footprint), world.shape, world.cell, samples=samples)
     return float((cov * rasterize(world, samples=samples).sensitivity).sum() * (world.cell * 1e3) ** 2)
 

@@ -20,6 +20,19 @@ TAU = 2.0 * np.pi
 def wrap_angle(theta):
     """Wrap angles to ``[-pi, pi)``.
 
+    Parameters
+    ----------
+    theta : float or array_like, any shape
+        Angles, radians.
+
+    Returns
+    -------
+    ndarray of float, same shape as ``theta``
+        ``theta`` plus a multiple of ``2 pi``, radians, in ``[-pi, pi)`` (``pi`` maps to ``-pi``).
+        A numpy float for a scalar input.
+
+    Examples
+    --------
     >>> float(wrap_angle(3 * np.pi / 2))
     -1.5707963267948966
     """
@@ -32,14 +45,39 @@ def _following(a: np.ndarray) -> np.ndarray:
 
 
 def rotation(theta: float) -> np.ndarray:
-    """2x2 rotation matrix for a counter-clockwise angle in radians."""
+    """2x2 rotation matrix for a counter-clockwise angle.
+
+    Parameters
+    ----------
+    theta : float
+        Angle, radians, counter-clockwise positive.
+
+    Returns
+    -------
+    ndarray, shape (2, 2)
+        ``[[cos, -sin], [sin, cos]]`` (dimensionless): ``rotation(theta) @ v`` rotates the column vector ``v``.
+    """
     c, s = np.cos(theta), np.sin(theta)
     return np.array([[c, -s], [s, c]])
 
 
 def transform_points(pose, points) -> np.ndarray:
-    """Map robot-frame points ``(n, 2)`` to the world frame at ``pose``.
+    """Map robot-frame points to the world frame at ``pose``.
 
+    Parameters
+    ----------
+    pose : array_like, shape (3,)
+        Robot pose ``[x, y, theta]`` in the world frame: metres, metres, radians.
+    points : array_like, shape (n, 2)
+        Points in the robot frame, metres (any shape ``(..., 2)`` works).
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        The points in the world frame, metres: rotated by ``theta``, then translated by ``(x, y)``.
+
+    Examples
+    --------
     >>> transform_points([1.0, 0.0, np.pi / 2], [[1.0, 0.0]]).round(12)
     array([[1., 1.]])
     """
@@ -49,10 +87,24 @@ def transform_points(pose, points) -> np.ndarray:
 
 
 def footprint_jacobian(pose, points) -> np.ndarray:
-    """Jacobian of world points with respect to the pose, shape ``(n, 2, 3)``.
+    """Jacobian of world points with respect to the pose.
 
-    Row ``i`` is ``d p_i / d(x, y, theta)`` for robot-frame point ``points[i]``: the
-    first two columns are the identity, the third is the point rotated by 90 degrees.
+    ``jac[i]`` is the ``(2, 3)`` matrix ``d p_i / d(x, y, theta)`` of the world point ``p_i`` of robot-frame
+    point ``points[i]``: the first two columns are the identity, the third is the point rotated by
+    ``theta + 90`` degrees (its world-frame offset from the robot's reference point, turned a quarter turn
+    counter-clockwise).
+
+    Parameters
+    ----------
+    pose : array_like, shape (3,)
+        Robot pose ``[x, y, theta]`` in the world frame: metres, metres, radians (only ``theta`` is used).
+    points : array_like, shape (n, 2)
+        Points in the robot frame, metres.
+
+    Returns
+    -------
+    ndarray, shape (n, 2, 3)
+        Columns 0 and 1 are dimensionless (metres per metre); column 2 is metres per radian.
     """
     pose = np.asarray(pose, dtype=float)
     points = np.asarray(points, dtype=float)
@@ -67,8 +119,20 @@ def footprint_jacobian(pose, points) -> np.ndarray:
 
 
 def polygon_area(polygon) -> float:
-    """Unsigned area of a simple polygon (shoelace), in the square of its unit.
+    """Unsigned area of a simple polygon (shoelace).
 
+    Parameters
+    ----------
+    polygon : array_like, shape (k, 2)
+        Vertices in order, either winding, any unit (``k >= 1``).
+
+    Returns
+    -------
+    float
+        Area, in the square of the vertices' unit (m^2 for metres, mm^2 for millimetres), >= 0.
+
+    Examples
+    --------
     >>> polygon_area([[0, 0], [2, 0], [2, 1], [0, 1]])
     2.0
     """
@@ -79,11 +143,25 @@ def polygon_area(polygon) -> float:
 
 
 def points_in_polygon(points, polygon) -> np.ndarray:
-    """Even-odd test of points ``(..., 2)`` against a polygon; boolean array ``(...)``.
+    """Even-odd test of points against a polygon.
 
     Points exactly on an edge follow the half-open rule of the crossing test, so two
     polygons sharing an edge never both claim a point on it.
 
+    Parameters
+    ----------
+    points : array_like, shape (..., 2)
+        Query points, in the polygon's unit.
+    polygon : array_like, shape (k, 2)
+        Vertices in order, either winding.
+
+    Returns
+    -------
+    ndarray of bool, shape (...)
+        True where the point is inside (an odd number of edge crossings to its right).
+
+    Examples
+    --------
     >>> points_in_polygon([[0.5, 0.5], [1.5, 0.5]], [[0, 0], [1, 0], [1, 1], [0, 1]])
     array([ True, False])
     """
@@ -415,20 +493,53 @@ def resample_polygon(polygon: np.ndarray, step: float) -> np.ndarray:
 
 
 def rect_polygon(x0: float, y0: float, width: float, height: float) -> np.ndarray:
-    """Counter-clockwise rectangle ``[x0, x0+width] x [y0, y0+height]`` as a polygon."""
+    """Counter-clockwise rectangle ``[x0, x0+width] x [y0, y0+height]`` as a polygon.
+
+    Parameters
+    ----------
+    x0, y0 : float
+        Lower-left corner, any unit (the caller's: metres in the core, millimetres in the sim).
+    width, height : float
+        Side lengths along x and y, same unit; positive for counter-clockwise winding.
+
+    Returns
+    -------
+    ndarray, shape (4, 2)
+        Vertices from ``(x0, y0)``: lower-left, lower-right, upper-right, upper-left.
+    """
     return np.array(
         [[x0, y0], [x0 + width, y0], [x0 + width, y0 + height], [x0, y0 + height]], dtype=float
     )
 
 
 def coverage(polygon, shape: tuple[int, int], cell: float, origin=(0.0, 0.0), samples: int = 8) -> np.ndarray:
-    """Fraction of each grid cell covered by a polygon, in ``[0, 1]``, shape ``shape``.
+    """Fraction of each grid cell covered by a polygon.
 
     Area-weighted, so a rotated footprint has no holes (snapping cell centres alone
     leaves holes near 45 degrees): each cell is cut into ``samples`` horizontal strips,
     and on each strip's centre line the covered length is exact (scanline intervals of
-    the even-odd rule). ``origin`` is the world position of the grid's corner ``(0, 0)``.
+    the even-odd rule). Parts of the polygon outside the grid are ignored.
 
+    Parameters
+    ----------
+    polygon : array_like, shape (k, 2)
+        Vertices in the world frame, either winding, in the unit of ``cell`` (metres in grc).
+    shape : tuple of int
+        Grid shape ``(ny, nx)``, cells.
+    cell : float
+        Side of a square cell, metres (the polygon's unit).
+    origin : array_like, shape (2,)
+        World position ``(x, y)`` of the grid's corner ``(0, 0)``, metres.
+    samples : int
+        Horizontal strips per cell (>= 1): the resolution in y; x is exact.
+
+    Returns
+    -------
+    ndarray of float, shape ``shape``
+        ``out[iy, ix]``: covered fraction of cell ``(ix, iy)``, dimensionless, in ``[0, 1]``.
+
+    Examples
+    --------
     >>> coverage(rect_polygon(0, 0, 1.5, 1), (1, 2), 1.0, samples=4).tolist()
     [[1.0, 0.5]]
     """
@@ -467,6 +578,27 @@ def sample_polygon(polygon, spacing: float) -> np.ndarray:
     """Points covering a polygon: its boundary every ``spacing`` and its interior on a grid.
 
     Used as the footprint sample points ``p_i`` at which the cost gradient is taken.
+
+    Parameters
+    ----------
+    polygon : array_like, shape (k, 2)
+        Vertices in order, either winding, any unit (metres for the perception core,
+        millimetres in the sim).
+    spacing : float
+        Distance between samples, the polygon's unit (> 0).
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Boundary points first (every vertex, and each edge split into ``ceil(length / spacing)`` equal
+        steps, so at most ``spacing`` apart), then the interior grid points (spacing ``spacing`` from
+        ``spacing / 2`` past the bounding box's lower corner, kept by :func:`points_in_polygon`), in the
+        polygon's unit and frame.
+
+    Examples
+    --------
+    >>> sample_polygon(rect_polygon(0, 0, 2, 1), 1.0).tolist()
+    [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5], [1.5, 0.5]]
     """
     poly = np.asarray(polygon, dtype=float)
     edges = np.roll(poly, -1, axis=0) - poly
@@ -485,9 +617,29 @@ def sample_polygon(polygon, spacing: float) -> np.ndarray:
 
 
 def round_corners(polygon, radius: float, points_per_corner: int = 4) -> np.ndarray:
-    """Replace each convex or reflex corner by a circular arc of ``radius`` (metres).
+    """Replace each convex or reflex corner by a rounded curve of about ``radius``.
 
     The physics needs rounded robot corners: sharp ones snag foam particles.
+
+    Each corner is cut back by ``r = min(radius, half of each adjacent edge)`` along both of its edges,
+    and the two cut points are joined by a quadratic Bezier curve with the corner as its control point
+    (tangent to both edges; a close, short stand-in for a circular arc, exactly the arc's end points
+    for a right-angle corner of radius ``r``).
+
+    Parameters
+    ----------
+    polygon : array_like, shape (k, 2)
+        Vertices in order, either winding, any unit (the sim passes the robot footprint in metres).
+    radius : float
+        Cut-back distance along each edge at every corner, the polygon's unit (metres for the sim), >= 0.
+    points_per_corner : int
+        Points on each corner's curve, its two ends included (>= 2 for a curve).
+
+    Returns
+    -------
+    ndarray, shape (k * points_per_corner, 2)
+        The rounded outline, same unit and winding; where ``r`` reaches half an edge, the end of one
+        corner's curve repeats as the start of the next.
     """
     poly = np.asarray(polygon, dtype=float)
     out = []

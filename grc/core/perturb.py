@@ -143,7 +143,18 @@ OPS: dict[str, type] = {
 
 
 def block_names(p: Perturbation) -> tuple[str, ...]:
-    """The blocks a perturbation refers to (for validation)."""
+    """The blocks a perturbation refers to (for validation).
+
+    Parameters
+    ----------
+    p : Offset, Grow, Narrow, Jitter or Stiffness
+        One perturbation.
+
+    Returns
+    -------
+    tuple of str
+        Block names: ``(p.block,)`` for ``Grow``, ``p.between`` for ``Narrow``, ``p.blocks`` otherwise.
+    """
     if isinstance(p, Grow):
         return (p.block,)
     if isinstance(p, Narrow):
@@ -154,6 +165,27 @@ def block_names(p: Perturbation) -> tuple[str, ...]:
 def grow_side(polygon: np.ndarray, side: Side, by: float, tol: float = 1e-9) -> np.ndarray:
     """Move the vertices at the polygon's extreme ``side`` outwards by ``by``.
 
+    Only the coordinate along the side's axis changes (x for left/right, y for bottom/top); the other
+    vertices stay, so a slanted neighbouring edge tilts.
+
+    Parameters
+    ----------
+    polygon : ndarray of float, shape (k, 2)
+        Block vertices, world frame, metres. Not modified.
+    side : {"left", "right", "bottom", "top"}
+        Which extreme: smallest x, largest x, smallest y, largest y.
+    by : float
+        Outward distance, metres (negative moves the side inwards).
+    tol : float
+        Vertices within ``tol`` metres of the extreme count as on the side.
+
+    Returns
+    -------
+    ndarray, shape (k, 2)
+        A copy with the side's vertices moved, metres.
+
+    Examples
+    --------
     >>> grow_side(np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]), "right", 0.5)[:, 0].tolist()
     [0.0, 1.5, 1.5, 0.0]
     """
@@ -165,7 +197,23 @@ def grow_side(polygon: np.ndarray, side: Side, by: float, tol: float = 1e-9) -> 
 
 
 def gap_axis(a: np.ndarray, b: np.ndarray) -> tuple[int, float]:
-    """Axis (0 = x, 1 = y) and direction (+1/-1) from block ``a`` across the gap to ``b``."""
+    """Axis and direction from block ``a`` across the gap to ``b``.
+
+    The axis is the one along which the bounding boxes are farthest apart (their separation may be
+    negative when they overlap on both axes).
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (k, 2)
+        The two blocks' vertices, world frame, metres.
+
+    Returns
+    -------
+    axis : int
+        0 for x, 1 for y.
+    direction : float
+        +1.0 when ``b`` lies on the positive side of ``a`` along ``axis``, -1.0 otherwise (dimensionless).
+    """
     (alo, ahi), (blo, bhi) = (a.min(0), a.max(0)), (b.min(0), b.max(0))
     gaps = np.array([max(blo[i] - ahi[i], alo[i] - bhi[i]) for i in (0, 1)])
     axis = int(np.argmax(gaps))
@@ -173,14 +221,43 @@ def gap_axis(a: np.ndarray, b: np.ndarray) -> tuple[int, float]:
 
 
 def subdivide(polygon: np.ndarray, per_edge: int) -> np.ndarray:
-    """Insert ``per_edge - 1`` evenly spaced vertices on every edge."""
+    """Insert ``per_edge - 1`` evenly spaced vertices on every edge.
+
+    Parameters
+    ----------
+    polygon : ndarray, shape (k, 2)
+        Vertices in order, any unit (metres for blocks); the closing edge is subdivided too.
+    per_edge : int
+        Segments per edge, >= 1 (1 returns the vertices unchanged).
+
+    Returns
+    -------
+    ndarray, shape (k * per_edge, 2)
+        Each original vertex followed by its edge's inserted vertices, same unit.
+    """
     t = np.arange(per_edge)[None, :, None] / per_edge
     edges = np.roll(polygon, -1, axis=0) - polygon
     return (polygon[:, None, :] + t * edges[:, None, :]).reshape(-1, 2)
 
 
 def apply(world: World, perturbations: tuple[Perturbation, ...]) -> World:
-    """The real world: ``world`` with ``perturbations`` applied in order."""
+    """The real world: ``world`` with ``perturbations`` applied in order.
+
+    ``Jitter`` draws from a fresh ``numpy.random.default_rng(seed)`` per perturbation, over its blocks in
+    the order listed. ``Stiffness`` gives each block a derived material ``"<material>*<block>"``.
+
+    Parameters
+    ----------
+    world : World
+        The model world (metres). Not modified.
+    perturbations : tuple of Offset, Grow, Narrow, Jitter or Stiffness
+        Applied in order; every block name must exist in ``world`` (``KeyError`` otherwise).
+
+    Returns
+    -------
+    World
+        Same size, cell and block order, with the perturbed polygons (metres) and materials.
+    """
     blocks = {b.name: b for b in world.blocks}
     materials = dict(world.materials)
 
@@ -216,6 +293,20 @@ def apply(world: World, perturbations: tuple[Perturbation, ...]) -> World:
 
 
 def moved_blocks(model: World, real: World) -> list[Block]:
-    """Blocks whose shape differs between the model and the real world."""
+    """Blocks whose shape differs between the model and the real world.
+
+    Parameters
+    ----------
+    model : World
+        The planner's world.
+    real : World
+        The model with perturbations applied (:func:`apply`): the same blocks in the same order.
+
+    Returns
+    -------
+    list of Block
+        The ``real`` blocks whose polygon differs (vertex count, or coordinates beyond ``np.allclose``'s
+        tolerance, metres). A changed material alone (``Stiffness``) does not count.
+    """
     return [r for m, r in zip(model.blocks, real.blocks)
             if m.polygon.shape != r.polygon.shape or not np.allclose(m.polygon, r.polygon)]

@@ -29,9 +29,27 @@ __all__ = ["footprint_grid", "predicted_costs", "DetectorState", "Detection", "d
 
 
 def footprint_grid(footprint, spacing: float) -> np.ndarray:
-    """Robot-frame points ``(m, 2)`` on a square grid of ``spacing`` metres inside the
-    footprint polygon, each standing for ``spacing^2`` of its area.
+    """Robot-frame area samples of a footprint on a square grid.
 
+    Points on a square grid of ``spacing`` metres inside the footprint polygon, each standing for
+    ``spacing^2`` of its area.
+
+    Parameters
+    ----------
+    footprint : array_like, shape (k, 2)
+        Footprint polygon in the robot frame, metres, either winding.
+    spacing : float
+        Grid spacing, metres (> 0).
+
+    Returns
+    -------
+    ndarray, shape (m, 2)
+        Robot-frame points, metres: the grid from ``spacing / 2`` past the footprint's bounding-box lower
+        corner, kept where inside (:func:`grc.core.geometry.points_in_polygon`). ``m * spacing^2``
+        approximates the footprint's area.
+
+    Examples
+    --------
     >>> len(footprint_grid([[0, 0], [0.01, 0], [0.01, 0.01], [0, 0.01]], 0.002))
     25
     """

@@ -37,7 +37,22 @@ class FieldError(GrcError, ValueError):
 
 
 def require(condition: bool, field: str, problem: str) -> None:
-    """Raise ``FieldError(field, problem)`` unless ``condition`` holds."""
+    """Raise ``FieldError(field, problem)`` unless ``condition`` holds.
+
+    Parameters
+    ----------
+    condition : bool
+        The check; truthy passes.
+    field : str
+        Dotted path of the field, relative to the settings' mapping (e.g. ``"influence"``).
+    problem : str
+        What is wrong, shown after the field (e.g. ``"must be > 0 metres, got -1"``).
+
+    Raises
+    ------
+    FieldError
+        When ``condition`` is falsy.
+    """
     if not condition:
         raise FieldError(field, problem)
 
@@ -47,7 +62,33 @@ def _type_name(tp: Any) -> str:
 
 
 def coerce(value: Any, tp: Any, field: str) -> Any:
-    """Check ``value`` against annotation ``tp``; ints are accepted for floats, tuples from lists."""
+    """Check ``value`` against annotation ``tp``; ints are accepted for floats, tuples from lists.
+
+    ``float`` must be finite (no NaN or infinity), and ``bool`` is never accepted as a number. A ``Union``
+    tries its options in order; ``tuple[...]`` and ``list[...]`` both give a tuple; a dataclass is built by
+    :func:`from_mapping`; a ``dict`` or ``Mapping`` is copied without checking its values. Annotations not
+    listed here pass ``value`` through unchecked.
+
+    Parameters
+    ----------
+    value : Any
+        The plain (YAML or JSON) value.
+    tp : Any
+        The type annotation to check against (``float``, ``int``, ``bool``, ``str``, ``Literal``, ``Union``
+        or ``Optional``, ``tuple``, ``list``, ``dict``, a dataclass, ``Any``).
+    field : str
+        Dotted path of the value for error messages (list items get ``[i]`` appended).
+
+    Returns
+    -------
+    Any
+        The value converted (``float(int)``, tuples from lists, a dataclass from a mapping).
+
+    Raises
+    ------
+    FieldError
+        The value does not match ``tp``.
+    """
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if tp is Any:
@@ -107,6 +148,31 @@ def coerce(value: Any, tp: Any, field: str) -> Any:
 def from_mapping(cls: type[T], mapping: Any, field: str = "") -> T:
     """Build dataclass ``cls`` from ``mapping``, refusing unknown keys and wrong types.
 
+    Fields missing from ``mapping`` take their defaults; a field without a default is required.
+    ``FieldError`` raised by ``cls.__post_init__`` gets ``field`` prefixed to its path.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass type.
+    mapping : Mapping or None
+        Plain values by field name; None means an empty mapping.
+    field : str
+        Dotted path of ``mapping`` itself, prefixed to the field names in errors (``""`` at the top).
+
+    Returns
+    -------
+    cls
+        The instance, its values converted by :func:`coerce`.
+
+    Raises
+    ------
+    FieldError
+        ``mapping`` is not a mapping, has an unknown key, lacks a required field, has a value of the wrong
+        type, or ``cls`` refuses a value.
+
+    Examples
+    --------
     >>> @dataclasses.dataclass(frozen=True)
     ... class Gains:
     ...     alpha: float = 0.5
@@ -140,7 +206,19 @@ def from_mapping(cls: type[T], mapping: Any, field: str = "") -> T:
 
 
 def to_mapping(obj: Any) -> Any:
-    """Plain-data view of a settings dataclass (tuples become lists), for YAML/JSON."""
+    """Plain-data view of a settings dataclass (tuples become lists), for YAML/JSON.
+
+    Parameters
+    ----------
+    obj : Any
+        A dataclass instance, or a value inside one; recursed into dataclasses, lists, tuples and mappings.
+
+    Returns
+    -------
+    Any
+        Dicts for dataclasses and mappings, lists for lists, tuples and arrays (``.tolist()``), other values
+        as they are.
+    """
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
         return {f.name: to_mapping(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, (list, tuple)):
@@ -155,6 +233,31 @@ def to_mapping(obj: Any) -> Any:
 def with_overrides(settings: T, overrides: Mapping[str, Any], field: str = "") -> T:
     """``settings`` with some fields replaced, validated as ``from_mapping`` does.
 
+    The merge is shallow: an override of a nested dataclass field replaces that field's whole mapping, so
+    nested fields it leaves out go back to their defaults, not to the values in ``settings``.
+
+    Parameters
+    ----------
+    settings : dataclass instance
+        The current settings.
+    overrides : Mapping of str to Any
+        Plain values by top-level field name (not dotted paths). Empty or None returns ``settings`` itself,
+        unvalidated.
+    field : str
+        Dotted path of ``settings``, prefixed to field names in errors.
+
+    Returns
+    -------
+    same type as ``settings``
+        A new instance, rebuilt by :func:`from_mapping` from ``to_mapping(settings)`` updated by ``overrides``.
+
+    Raises
+    ------
+    FieldError
+        An override is an unknown key or a wrong value.
+
+    Examples
+    --------
     >>> @dataclasses.dataclass(frozen=True)
     ... class Sim:
     ...     spacing: float = 0.01
@@ -171,7 +274,18 @@ def with_overrides(settings: T, overrides: Mapping[str, Any], field: str = "") -
 
 
 def type_schema(tp: Any) -> dict:
-    """JSON Schema of one type annotation as ``coerce`` accepts it."""
+    """JSON Schema of one type annotation as ``coerce`` accepts it.
+
+    Parameters
+    ----------
+    tp : Any
+        A type annotation (as for :func:`coerce`).
+
+    Returns
+    -------
+    dict
+        A new JSON Schema fragment; ``{}`` (anything) for annotations it does not know, such as ``Any``.
+    """
     origin, args = typing.get_origin(tp), typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):
         return {"anyOf": [type_schema(a) for a in args]}
@@ -249,7 +363,25 @@ def dataclass_schema(cls: type, overrides: dict | None = None, extra: dict | Non
     """Schema of a dataclass: its fields, their defaults, required ones, no other keys,
     and each field's description (``field_docs``).
 
-    ``overrides`` maps dotted field paths to schemas that replace the derived ones.
+    Defaults are included except those from a ``default_factory`` and tuples that are empty or hold dicts.
+    The schema's description is the first paragraph of the class docstring.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass type.
+    overrides : dict, optional
+        Dotted field paths (``"sim.spacing"``) to schemas that replace the derived ones; a path into a
+        nested dataclass field recurses into it. A field's description is added only when its override
+        has none.
+    extra : dict, optional
+        Additional properties by name, listed before the fields (a field of the same name replaces one).
+
+    Returns
+    -------
+    dict
+        A JSON Schema object: ``type``, ``properties``, ``additionalProperties: false``, and
+        ``description`` and ``required`` when there are any.
     """
     overrides = overrides or {}
     hints = typing.get_type_hints(cls)

@@ -105,11 +105,24 @@ def calibration_from_aruco(
 
 
 def polygon_mask(polygons: Sequence[np.ndarray], calibration: Calibration) -> np.ndarray:
-    """Rasterize plane polygons (metres) into an image mask, ``(h, w)`` bool
-    (``cv2.fillPoly``: pixels on the outline are included).
+    """Rasterize plane polygons into an image mask.
 
     For ``calibrate(..., foam_region=...)``: the model world's foam blocks say where
     foam is expected, which identifies the foam colour whatever it is.
+
+    Parameters
+    ----------
+    polygons : sequence of ndarray, each shape (k, 2)
+        Polygons on the plane, metres (e.g. the model's foam blocks), either winding.
+    calibration : Calibration
+        Plane -> image homography and the image size ``(w, h)``, pixels.
+
+    Returns
+    -------
+    ndarray of bool, shape (h, w)
+        True on pixels inside any polygon; pixels on the outline are included (``cv2.fillPoly``, vertices
+        at 1/16-pixel precision, integer pixel coordinates at pixel centres). Parts outside the image are
+        clipped; overlapping polygons are simply unioned.
     """
     w, h = calibration.image_size
     out = np.zeros((h, w), dtype=np.uint8)

@@ -47,7 +47,21 @@ class Gradient:
 
 
 def footprint_samples(footprint, settings: PerceptionSettings) -> np.ndarray:
-    """Robot-frame sample points ``(n, 2)`` of a footprint polygon, every ``sample_spacing``."""
+    """Robot-frame sample points of a footprint polygon, every ``sample_spacing``.
+
+    Parameters
+    ----------
+    footprint : array_like, shape (k, 2)
+        Footprint polygon in the robot frame, metres, either winding.
+    settings : PerceptionSettings
+        Only ``sample_spacing`` (metres) is used.
+
+    Returns
+    -------
+    ndarray, shape (n, 2)
+        Robot-frame points, metres: the boundary at most ``sample_spacing`` apart, then an interior grid
+        (:func:`grc.core.geometry.sample_polygon`).
+    """
     return sample_polygon(footprint, settings.sample_spacing)
 
 
