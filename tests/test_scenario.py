@@ -267,9 +267,11 @@ def test_every_schema_property_has_a_description():
 
 
 def test_field_docs_come_from_the_attributes_section():
+    import dataclasses
+
     from grc.core.settings import field_docs
     from grc.core.world import Material
 
     docs = field_docs(Material)
-    assert set(docs) == {"sensitivity", "deformability", "stiffness", "damping"}
+    assert set(docs) == {f.name for f in dataclasses.fields(Material)}
     assert "mm^2" in docs["sensitivity"]
