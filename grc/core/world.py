@@ -134,7 +134,27 @@ class MaterialGrids:
 
 
 def rasterize(world: World, samples: int = 8) -> MaterialGrids:
-    """Rasterize ``world`` by area-weighted coverage (``samples^2`` points per cell)."""
+    """Rasterize ``world`` onto its grid by area-weighted coverage.
+
+    Each block's covered fraction of every cell comes from ``grc.core.geometry.coverage``
+    (``samples`` strips per cell, exact in x). Foam blocks add their coverage to the foam
+    layer and ``coverage x sensitivity`` to the cost layer; a rigid block marks every cell
+    it touches at all.
+
+    Parameters
+    ----------
+    world : World
+        The environment (map size, cell, blocks and their materials), metres.
+    samples : int
+        Horizontal strips per cell (>= 1): the y resolution of the coverage.
+
+    Returns
+    -------
+    MaterialGrids
+        ``(ny, nx)`` layers: ``sensitivity`` (cost per mm^2 of overlap, summed over
+        overlapping foam blocks), ``foam`` (covered fraction, clipped to [0, 1],
+        dimensionless) and ``rigid`` (bool).
+    """
     shape = world.shape
     sensitivity = np.zeros(shape)
     foam = np.zeros(shape)
@@ -156,6 +176,20 @@ def self_intersects(polygon, tol: float = 1e-12) -> bool:
     A simple polygon (the only kind the rasterizer, the sim's mesher and the area
     measurement handle correctly) has none. Vectorized over edge pairs, in chunks.
 
+    Parameters
+    ----------
+    polygon : array_like, shape (k, 2)
+        Vertices in order, either winding, any length unit.
+    tol : float
+        Distance (in the polygon's unit) within which edges count as touching.
+
+    Returns
+    -------
+    bool
+        True if two edges that do not share a vertex cross or touch.
+
+    Examples
+    --------
     >>> self_intersects([[0, 0], [1, 0], [1, 1], [0, 1]])
     False
     >>> self_intersects([[0, 0], [1, 1], [1, 0], [0, 1]])  # a bow tie
