@@ -146,40 +146,12 @@ def test_unknown_controller_is_usage_error(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
-class Exploding:
-    """A backend that fails on its third move."""
-
-    name = "exploding"
-
-    def __init__(self, scenario, **options):
-        from grc.backends.sim.backend import SimBackend
-
-        self.inner = SimBackend(scenario)
-        self.calibration = self.inner.calibration
-        self.moves = 0
-
-    def reset(self, seed):
-        return self.inner.reset(seed)
-
-    def capture(self):
-        return self.inner.capture()
-
-    def move_to(self, pose):
-        from grc.core.errors import BackendError
-
-        self.moves += 1
-        if self.moves == 3:
-            raise BackendError("actuator fault (test)")
-        return self.inner.move_to(pose)
-
-    def close(self):
-        self.inner.close()
 
 
 def test_failing_execution_is_logged_aborted_and_others_go_on(tmp_path, monkeypatch):
     from grc import backends
 
-    monkeypatch.setitem(backends.REGISTRY, "exploding", backends.Registration(f"{__name__}:Exploding", SimSettings))
+    monkeypatch.setitem(backends.REGISTRY, "exploding", backends.Registration("fakes:Exploding", SimSettings))
     s = load_scenario(QUICK)
     exp_dir, tasks = experiment.prepare(s, tmp_path, s.controllers[:2], 1, None)
     outcome = experiment.run_experiment(s, exp_dir, tasks, experiment.Options(backend="exploding", camera_every=0),
