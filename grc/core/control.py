@@ -24,6 +24,11 @@ Conventions used in this module:
   path's units (metres, radians for the planar robot) per unit ``gain``. The
   controller adds ``gain`` times its rejection to the planned state.
 - A *correction* is ``Q*_n - Q_n``, in the path's units.
+
+Why one module of ~960 lines: it is one concept, the controller family on one set of
+conventions (above): the rejection and both bounds, then each variant (lookahead 0/1,
+damped, window, re-planning's GRC) as a small step on top; half of it is numpydoc.
+Split, each variant would have to restate the conventions it depends on.
 """
 
 from __future__ import annotations

@@ -8,6 +8,11 @@ Conventions used everywhere in grc:
 - A grid is indexed ``grid[iy, ix]``; cell ``(ix, iy)`` covers
   ``[ix*cell, (ix+1)*cell) x [iy*cell, (iy+1)*cell)`` and its centre is
   ``((ix + 0.5) * cell, (iy + 0.5) * cell)``.
+
+One concept (plane geometry of poses and polygons: transforms, areas, containment,
+clipping, convex pieces, triangulation, rasterized coverage), shared by the planner, the
+sim and the logs, so there is one copy of each algorithm; most of its ~700 lines are
+numpydoc and doctests.
 """
 
 from __future__ import annotations
