@@ -195,7 +195,7 @@ def _report_outcomes(outcomes, failures) -> None:
     click.echo(f"{done} executed, {kept} kept, {aborted} aborted in {wall:.1f} s -> {where}", err=True)
     rerun = [p for o in outcomes for p in o.kept_aborted]
     if rerun:
-        click.echo(f"re-ran {len(rerun)} aborted execution(s); the earlier attempts are kept beside them, "
+        click.echo(f"re-ran {len(rerun)} aborted or damaged execution(s); the earlier logs are kept beside them, "
                    f"e.g. {rerun[0]}", err=True)
     for f in failures:
         click.echo(f"aborted: {f}", err=True)

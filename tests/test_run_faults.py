@@ -260,3 +260,20 @@ def test_a_dask_scheduler_address_gets_the_logs_into_out(tmp_path, monkeypatch):
     assert r.exit_code == 0, r.output
     assert logs.read_summary(client / "out" / "quick" / "open-loop" / "run-000.mcap")["status"] == "complete"
     assert not list(elsewhere.rglob("run-*.mcap"))
+
+
+def test_resume_never_overwrites_a_damaged_log(tmp_path):
+    """A final-named log that cannot be read (a disk error, a stray edit) is moved aside
+    as damaged-run-NNN-K.mcap before the execution runs again: nothing is overwritten."""
+    out = tmp_path / "out"
+    args = ["run", str(QUICK), "--runs", "1", "--controller", "open-loop", "--out", str(out), "--quiet",
+            "--workers", "1"]
+    assert CliRunner().invoke(main, args).exit_code == 0
+    log = out / "quick" / "open-loop" / "run-000.mcap"
+    damaged = b"\x89MCAP0\r\n" + b"\0" * 64  # a magic and nothing readable
+    log.write_bytes(damaged)
+    r = CliRunner().invoke(main, [*args, "--resume"])
+    assert r.exit_code == 0, r.output
+    kept = out / "quick" / "open-loop" / "damaged-run-000-1.mcap"
+    assert kept.read_bytes() == damaged
+    assert logs.read_summary(log)["status"] == "complete"

@@ -318,8 +318,11 @@ def open_experiment(scenario: Scenario, exp_dir: Path, tasks: list[Task], option
         started_with(tasks, options, base_seed).save(exp_dir)
         discard_partial(exp_dir)
         for t in todo:
-            if log_status(t.path) == "aborted":
+            status = log_status(t.path)
+            if status == "aborted":
                 outcome.kept_aborted.append(keep_aborted(t.path))
+            elif t.path.exists():  # final-named but unreadable: damaged, never overwrite it
+                outcome.kept_aborted.append(keep_aborted(t.path, "damaged"))
         counts = {"total": len(tasks), "complete": outcome.skipped}
         write_atomic(exp_dir / "provenance.json",
                      json.dumps(provenance(scenario, base_seed, options, "running", counts), indent=1))

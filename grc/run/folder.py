@@ -186,18 +186,21 @@ def log_status(path: Path) -> str:
     return "complete" if summary.get("status") == "complete" else "aborted"
 
 
-def aborted_name(path: Path, k: int) -> Path:
-    """Where the ``k``-th aborted attempt of ``path`` is kept: ``aborted-run-003-1.mcap``
-    (outside the ``run-*.mcap`` pattern, so readers and reports do not count it)."""
-    return path.with_name(f"aborted-{path.stem}-{k}{path.suffix}")
+def aborted_name(path: Path, k: int, kind: str = "aborted") -> Path:
+    """Where the ``k``-th aborted (or damaged) attempt of ``path`` is kept:
+    ``aborted-run-003-1.mcap`` (outside the ``run-*.mcap`` pattern, so readers and
+    reports do not count it)."""
+    return path.with_name(f"{kind}-{path.stem}-{k}{path.suffix}")
 
 
-def keep_aborted(path: Path) -> Path:
-    """Move an aborted log aside (for the record) so the execution can run again."""
+def keep_aborted(path: Path, kind: str = "aborted") -> Path:
+    """Move an aborted log aside (for the record) so the execution can run again;
+    ``kind="damaged"`` for a final-named log that cannot be read (``grc logs recover``
+    may still rebuild it: it is never overwritten)."""
     k = 1
-    while aborted_name(path, k).exists():
+    while aborted_name(path, k, kind).exists():
         k += 1
-    target = aborted_name(path, k)
+    target = aborted_name(path, k, kind)
     try:
         os.replace(path, target)
     except OSError as e:
