@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import shlex
+from concurrent.futures.process import BrokenProcessPool
 import sys
 import time
 from pathlib import Path
@@ -183,6 +184,10 @@ def _execute(specs, options, opts: dict, resume_hint: str):
         except KeyboardInterrupt:
             click.echo(f"\ninterrupted: complete logs are kept; resume with: {resume_hint}", err=True)
             sys.exit(130)
+        except BrokenProcessPool:
+            click.echo(f"\na worker process died (killed, or out of memory): complete logs are kept; "
+                       f"resume with: {resume_hint}", err=True)
+            sys.exit(1)
     return outcomes, failures
 
 
@@ -299,12 +304,25 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     options = experiment.Options(backend=first["backend"] or s0.backend.name, camera_every=first["camera_every"],
                                  timeout=first["timeout"], backend_options=first.get("backend_options") or {})
     runs = opts["runs"] or s0.runs
-    write_json(out / sw.SWEEP_JSON, sw.sweep_record(s0.name, keys, runs, pts))
+    record = sw.sweep_record(s0.name, keys, runs, pts)
+    from grc.run.folder import Lock, make_dirs
+
+    make_dirs(out)
+    lock = Lock(out).acquire()  # a second sweep into the same folder is refused, naming its PID
+    try:
+        sw.check_same_sweep(out, record)
+        write_json(out / sw.SWEEP_JSON, record)
+    except BaseException:
+        lock.release()
+        raise
     todo = sum(len(experiment.pending(t)) for _, _, t, _ in specs)
     click.echo(f"{s0.name}: {len(pts)} points x {total // len(pts)} executions, {total - todo} already complete, "
                f"backend {options.backend} -> {out}", err=True)
     hint = shlex.join(["grc", "sweep", scenario_file, "--out", str(out), "--resume"])
-    outcomes, failures = _execute(specs, options, opts, hint)
+    try:
+        outcomes, failures = _execute(specs, options, opts, hint)
+    finally:
+        lock.release()
     for p, o, (_, _, tasks, _) in zip(pts, outcomes, specs):
         click.echo(f"\n{p.name}")
         print_table(o, list(dict.fromkeys(t.controller.name for t in tasks)))

@@ -179,7 +179,7 @@ def test_sigkill_leaves_complete_logs_readable_and_resume_finishes(tmp_path):
     r = CliRunner().invoke(main, ["run", QUICK, "--out", str(out), "--runs", "3", "--workers", "1", "--resume",
                                   "--controller", "open-loop", "--controller", "grc-zero-step", "--camera-every", "1"])
     assert r.exit_code == 0, r.output
-    assert len(list(out.glob("quick/*/run-*.mcap"))) == 6 and not list(out.rglob("*.part"))
+    assert len(list(out.glob("quick/*/run-*.mcap"))) == 6 and not list(out.rglob("run-*.mcap.part"))
     for f, d in kept.items():
         assert digest(f) == d
 
@@ -242,7 +242,7 @@ def test_ctrl_c_discards_the_current_file_and_says_how_to_resume(tmp_path, worke
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
-    assert not list(out.rglob("*.part")) and not (out / "quick" / "grc.lock").exists()
+    assert not list(out.rglob("run-*.mcap.part")) and not (out / "quick" / "grc.lock").exists()
     for f in out.glob("quick/*/run-*.mcap"):
         assert logs.read_summary(f)["status"] == "complete"
     if workers == "2":

@@ -108,7 +108,7 @@ def test_sigkill_of_the_parent_takes_the_pool_workers_and_resource_tracker_with_
     # and the next resume finishes it
     r = grc("run", QUICK, "--out", str(out), "--resume", "--workers", "1")
     assert r.exit_code == 0, r.output
-    assert len(list(out.glob("quick/*/run-*.mcap"))) == 16 and not list(out.rglob("*.part"))
+    assert len(list(out.glob("quick/*/run-*.mcap"))) == 16 and not list(out.rglob("run-*.mcap.part"))
 
 
 
@@ -277,3 +277,52 @@ def test_resume_never_overwrites_a_damaged_log(tmp_path):
     kept = out / "quick" / "open-loop" / "damaged-run-000-1.mcap"
     assert kept.read_bytes() == damaged
     assert logs.read_summary(log)["status"] == "complete"
+
+
+def test_a_killed_runs_partial_logs_are_kept_aside_not_deleted(tmp_path):
+    (tmp_path / "open-loop").mkdir()
+    part = tmp_path / "open-loop" / "run-001.mcap.part"
+    part.write_bytes(b"partial log")
+    kept = folder.discard_partial(tmp_path)
+    assert kept == [tmp_path / "open-loop" / "interrupted-run-001-1.mcap.part"]
+    assert kept[0].read_bytes() == b"partial log" and not part.exists()
+
+
+def test_a_damaged_options_record_is_refused_not_guessed(tmp_path):
+    (tmp_path / folder.OPTIONS_NAME).write_text("garbage{")
+    with pytest.raises(Exception, match="damaged"):
+        folder.Started.load(tmp_path)
+    (tmp_path / folder.OPTIONS_NAME).write_text("[" * 100_000 + "]" * 100_000)
+    with pytest.raises(Exception, match="damaged"):
+        folder.Started.load(tmp_path)
+
+
+@pytest.mark.parametrize("noise", [128.0, 1000.0])
+def test_a_camera_that_cannot_see_the_foam_aborts_instead_of_reporting_zero_cost(tmp_path, noise):
+    """Saturating noise once gave cost 0 under a huge dead band, reported complete."""
+    r = CliRunner().invoke(main, ["run", QUICK, "--runs", "1", "--controller", "open-loop", "--workers", "1",
+                                  "--set", f"camera.noise_std={noise}", "--out", str(tmp_path), "--quiet"])
+    assert r.exit_code == 1
+    summary = logs.read_summary(tmp_path / "quick" / "open-loop" / "run-000.mcap")
+    assert summary["status"] == "aborted" and "segmentation failed" in summary["reason"]
+
+
+def test_a_camera_coarser_than_the_map_cells_is_refused(tmp_path):
+    r = CliRunner().invoke(main, ["run", QUICK, "--set", "camera.px_per_mm=0.05", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "at least 0.2 px/mm" in r.output and not any(tmp_path.iterdir())
+
+
+def test_sigterm_closes_the_experiment_folder(tmp_path):
+    """SIGTERM (a scheduler stopping the job) stops between states like Ctrl-C: the lock
+    is released, provenance says interrupted, and --resume finishes the run."""
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "grc", "run", QUICK, "--runs", "20", "--workers", "1", "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(out.glob("quick/*/run-*.mcap")):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "resume with" in err and not (out / "quick" / "grc.lock").exists()
+    assert json.loads((out / "quick" / "provenance.json").read_text())["status"] == "interrupted"

@@ -122,3 +122,14 @@ def test_progress_lines_without_a_terminal(tmp_path):
     assert r.exit_code == 0, r.output
     lines = [line for line in r.output.splitlines() if line.startswith("progress:")]
     assert lines[-1].startswith("progress: 4/4 executions (100%)") and 2 <= len(lines) <= 11
+
+
+def test_a_sweep_never_overwrites_another_sweeps_record(tmp_path):
+    out = tmp_path / "sw"
+    base = ["sweep", "quick", "--runs", "1", "--controller", "open-loop", "--out", str(out), "--quiet"]
+    assert grc(*base, "--set", "perception.influence=0.002,0.01").exit_code == 0
+    before = (out / "sweep.json").read_text()
+    r = grc(*base, "--set", "camera.noise_std=1.0,2.0")
+    assert r.exit_code == 2 and "holds another sweep" in r.output
+    assert (out / "sweep.json").read_text() == before
+    assert grc(*base, "--set", "perception.influence=0.002,0.01").exit_code == 0  # the same grid: a rerun

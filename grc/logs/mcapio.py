@@ -223,7 +223,7 @@ def decode(message: Message, topic: str, name: str) -> Any:
     """One JSON message, decoded; ``LogError`` naming the file and topic if it is not JSON."""
     try:
         return json.loads(message.data)
-    except (ValueError, UnicodeDecodeError) as err:
+    except (ValueError, UnicodeDecodeError, RecursionError) as err:
         raise LogError(f"{name}: {topic}: message is not valid JSON: {err}") from None
 
 

@@ -160,7 +160,7 @@ def read_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise BaselineError(f"{path}: cannot read baseline: {getattr(err, 'strerror', None) or err}") from None
     try:
         data = json.loads(text)
-    except ValueError as err:
+    except (ValueError, RecursionError) as err:
         raise BaselineError(f"{path}: not valid JSON: {err}") from None
     if not isinstance(data, dict) or data.get("format") != BASELINE_FORMAT:
         raise BaselineError(f"{path}: not a grc baseline (expected \"format\": \"{BASELINE_FORMAT}\")")

@@ -102,7 +102,7 @@ def read_sweep(path: str | os.PathLike[str]) -> Sweep:
         data = json.loads(file.read_text(encoding="utf-8"))
     except OSError as err:
         raise ReportInputError(f"{file}: cannot read: {err.strerror or err}") from None
-    except (ValueError, UnicodeDecodeError) as err:
+    except (ValueError, UnicodeDecodeError, RecursionError) as err:
         raise ReportInputError(f"{file}: not valid JSON: {err}") from None
     if not isinstance(data, dict) or not isinstance(data.get("points"), list):
         raise ReportInputError(f"{file}: not a sweep file (expected an object with \"points\": [...])")

@@ -110,7 +110,7 @@ def check_compatible(exp_dir: Path, scenario: Scenario, base_seed: int) -> None:
         return
     try:
         old = json.loads(prov.read_text())
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return
     if old.get("scenario_sha256") not in (None, scenario.sha256):
         raise UsageError(f"{exp_dir} holds logs of a different version of scenario {scenario.name!r}; "
@@ -128,7 +128,7 @@ def cached_plan(exp_dir: Path, scenario: Scenario) -> Plan | None:
         data = json.loads((exp_dir / "plan.json").read_text())
         if data.get("scenario_sha256") == scenario.sha256:
             return Plan.from_json(data)
-    except (OSError, ValueError, KeyError):
+    except (OSError, ValueError, KeyError, RecursionError):
         pass
     return None
 

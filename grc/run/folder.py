@@ -158,12 +158,26 @@ class Started:
 
     @classmethod
     def load(cls, folder: Path) -> "Started | None":
-        """The recorded options, or None for a folder without (or with an unreadable) record."""
-        try:
-            data = json.loads((Path(folder) / OPTIONS_NAME).read_text())
-            return cls(**{**data, "controllers": tuple(data["controllers"])})
-        except (OSError, ValueError, TypeError, KeyError):
+        """The recorded options, or None for a folder without a record. A record that
+        exists but cannot be read is refused (``UsageError``): guessing the options
+        would resume a different experiment and report success."""
+        from grc.core.errors import UsageError
+
+        path = Path(folder) / OPTIONS_NAME
+        if not path.exists():
             return None
+        try:
+            if not path.is_file() or path.stat().st_size > 1 << 20:
+                raise ValueError("not a small regular file")
+            data = json.loads(path.read_text())
+            started = cls(**{**data, "controllers": tuple(data["controllers"])})
+            if not (isinstance(started.runs, int) and started.runs >= 1 and started.controllers
+                    and all(isinstance(c, str) for c in started.controllers)):
+                raise ValueError("runs or controllers out of range")
+            return started
+        except (OSError, ValueError, TypeError, KeyError, RecursionError) as e:
+            raise UsageError(f"{path}: the record of how this experiment was started is damaged ({e}); "
+                             "fix or remove it, then rerun with the options you want") from None
 
 
 # ---------------------------------------------------------------- unfinished and aborted logs
@@ -209,12 +223,17 @@ def keep_aborted(path: Path, kind: str = "aborted") -> Path:
 
 
 def discard_partial(folder: Path) -> list[Path]:
-    """Remove ``.part`` logs left by an interrupted or killed run."""
-    removed = []
+    """Move ``.part`` logs left by an interrupted or killed run out of the way, as
+    ``interrupted-run-NNN-K.mcap.part`` (never deleted: ``grc logs recover`` reads them);
+    their executions run again."""
+    kept = []
     for p in Path(folder).glob("*/run-*.mcap.part"):
+        k = 1
+        while (target := p.with_name(f"interrupted-{p.name[:-len('.mcap.part')]}-{k}.mcap.part")).exists():
+            k += 1
         try:
-            p.unlink()
-            removed.append(p)
+            os.replace(p, target)
+            kept.append(target)
         except OSError:
             pass
-    return removed
+    return kept

@@ -121,6 +121,7 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
         t = timings.add("camera", t)
         expected = perception.polygon_mask([b.polygon for b in scenario.model.deformable_blocks()], backend.calibration)
         model = perception.calibrate(references, backend.calibration, settings, foam_region=expected)
+        perception.check_reference_area(model.reference, float(expected.sum()) * model.reference.pixel_mm2)
         undeformed = perception.signed_distance(model.reference.mask, backend.calibration)
         t = timings.add("perception", t)
         if writer is not None:

@@ -51,11 +51,14 @@ def install() -> None:
 
 @contextlib.contextmanager
 def on_sigint() -> Iterator[None]:
-    """Within the block, the first SIGINT requests a stop and the second interrupts."""
-    previous = signal.signal(signal.SIGINT, _handler)
+    """Within the block, the first SIGINT (or SIGTERM: a scheduler or ``kill`` stopping
+    the run) requests a stop and the second interrupts, so the experiment folder is
+    closed (provenance written, lock released) either way."""
+    previous = {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     clear()
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         clear()

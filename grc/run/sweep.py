@@ -95,10 +95,27 @@ def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point]) ->
             "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{scenario}"} for p in pts]}
 
 
+def check_same_sweep(out: Path, record: dict[str, Any]) -> None:
+    """Refuse to write ``record`` over another sweep's ``sweep.json`` in ``out`` (another
+    scenario, other keys or points): the other sweep's report would silently lose them."""
+    path = Path(out) / SWEEP_JSON
+    if not path.exists():
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError, RecursionError):
+        raise UsageError(f"{path} exists and cannot be read; move it away or use another --out") from None
+    same = isinstance(old, dict) and all(old.get(k) == record[k] for k in ("scenario", "keys", "points"))
+    if not same:
+        raise UsageError(f"{out} holds another sweep ({old.get('scenario') if isinstance(old, dict) else '?'}: "
+                         f"{', '.join(map(str, old.get('keys', []))) if isinstance(old, dict) else '?'}); "
+                         "use another --out")
+
+
 def recorded_grid(out: Path) -> tuple[list[Point], int]:
     """The points and runs of the sweep recorded in ``out/sweep.json`` (for ``--resume``)."""
     try:
         data = json.loads((Path(out) / SWEEP_JSON).read_text())
         return [Point(p["name"], dict(p["values"])) for p in data["points"]], int(data["runs"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):
         raise UsageError(f"nothing to resume in {out} (no readable {SWEEP_JSON})") from None

@@ -174,6 +174,11 @@ def check_budget(spec: Any) -> None:
     _at_most(cells * spec.planner.headings, MAX_COST_VOLUME, "map.cell", "the cost volume (cells x headings)",
              "MAX_COST_VOLUME")
     _at_most(spec.planner.headings, MAX_HEADINGS, "planner.headings", "headings", "MAX_HEADINGS")
+    # The cost is measured in camera pixels and planned in map cells: a camera that does
+    # not resolve one cell measures a different quantity (0.05 px/mm read 3.6x the cost).
+    require(spec.camera.px_per_mm * m.cell * 1000 >= 1.0 - 1e-9, "camera.px_per_mm",
+            f"must resolve the map's {m.cell * 1000:g} mm cells: at least {1 / (m.cell * 1000):g} px/mm, "
+            f"got {spec.camera.px_per_mm:g}")
     pixels = (m.width * 1000 * spec.camera.px_per_mm) * (m.height * 1000 * spec.camera.px_per_mm)
     _at_most(pixels, MAX_CAMERA_PIXELS, "camera.px_per_mm", "a camera frame's pixels", "MAX_CAMERA_PIXELS")
     _at_most(spec.camera.noise_floor_frames, MAX_NOISE_FLOOR_FRAMES, "camera.noise_floor_frames", "frames",

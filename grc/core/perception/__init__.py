@@ -66,7 +66,7 @@ API). Every public name is importable from ``grc.core.perception``.
 """
 
 from grc.core.errors import PerceptionError
-from grc.core.perception.area import AreaReference, measure_reference
+from grc.core.perception.area import AreaReference, check_reference_area, measure_reference
 from grc.core.perception.calibration import calibration_from_aruco, homography_from_points, polygon_mask
 from grc.core.perception.gradient import Gradient, footprint_samples, gradient_from_mask
 from grc.core.perception.sdf import Field, signed_distance
@@ -84,6 +84,7 @@ __all__ = [
     "fit_segmentation",
     "segment",
     "AreaReference",
+    "check_reference_area",
     "measure_reference",
     "Field",
     "signed_distance",

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from grc.core.errors import PerceptionError
 from grc.core.frame import Calibration
 from grc.core.perception.settings import PerceptionSettings
 
@@ -92,3 +93,43 @@ def measure_reference(masks: Sequence[np.ndarray], calibration: Calibration, set
         frames=n,
         frequency=(votes / np.float32(n)).astype(np.float32),
     )
+
+
+# The real foam differs from the model by its perturbations (a few percent of the area);
+# a reference that sees half or twice the model's foam has not segmented the foam at all
+# (saturating noise, a camera too coarse, the wrong colours), and every cost it measured
+# would be wrong, often exactly 0 under a huge dead band.
+REFERENCE_AREA_TOLERANCE = 0.5
+
+
+def check_reference_area(reference: AreaReference, expected_mm2: float,
+                         tolerance: float = REFERENCE_AREA_TOLERANCE) -> None:
+    """Refuse a reference whose visible foam area is far from the model's.
+
+    Parameters
+    ----------
+    reference : AreaReference
+        The measured undeformed scene.
+    expected_mm2 : float
+        The model world's foam area in view, mm^2 (0: nothing to compare with).
+    tolerance : float
+        Allowed relative difference, dimensionless.
+
+    Raises
+    ------
+    PerceptionError
+        When ``|seen - expected| > tolerance * expected``.
+
+    Examples
+    --------
+    >>> ref = AreaReference(np.zeros((1, 1), bool), 900.0, 0.0, 0.0, 0.0, 1.0, 5)
+    >>> check_reference_area(ref, 1000.0)
+    >>> check_reference_area(ref, 3000.0)
+    Traceback (most recent call last):
+    ...
+    grc.core.errors.PerceptionError: the camera sees 900 mm^2 of foam where the model has 3000 mm^2: segmentation failed (noise, resolution or colours)
+    """
+    if expected_mm2 > 0 and abs(reference.area_mm2 - expected_mm2) > tolerance * expected_mm2:
+        raise PerceptionError(f"the camera sees {reference.area_mm2:.0f} mm^2 of foam where the model has "
+                              f"{expected_mm2:.0f} mm^2: segmentation failed (noise, resolution or colours)")
+
