@@ -275,3 +275,12 @@ def test_field_docs_come_from_the_attributes_section():
     docs = field_docs(Material)
     assert set(docs) == {f.name for f in dataclasses.fields(Material)}
     assert "mm^2" in docs["sensitivity"]
+
+
+def test_scientific_notation_is_a_number_as_yaml_1_2_reads_it(tmp_path):
+    """PyYAML (YAML 1.1) reads 1e-3 as a string; scenarios and --set read YAML 1.2 floats."""
+    from grc.scenario import parse_yaml
+    from grc.scenario.overrides import parse_value
+
+    assert parse_yaml("cell: 5e-3\nruns: 10\nname: 1e5x\n", "t.yaml") == {"cell": 0.005, "runs": 10, "name": "1e5x"}
+    assert parse_value("1e-9", "map.cell") == 1e-9 and parse_value("1E+2", "k") == 100.0

@@ -30,23 +30,9 @@ from grc.core.world import Block, Material, World, self_intersects
 from grc.scenario import limits
 from grc.scenario import overrides as _overrides
 from grc.scenario.spec import BackendSpec, Robot, Scenario, ScenarioSpec
+from grc.scenario.yaml_loader import StrictLoader as _StrictLoader
 
 
-class _StrictLoader(yaml.SafeLoader):
-    """Safe YAML loading that also refuses duplicate keys (safe_load keeps the last silently)."""
-
-
-def _mapping_without_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False):
-    seen = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(None, None, f"duplicate key {key!r}", key_node.start_mark)
-        seen.add(key)
-    return loader.construct_mapping(node, deep=deep)
-
-
-_StrictLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _mapping_without_duplicates)
 
 
 def parse_yaml(text: str | bytes, source: str) -> Any:

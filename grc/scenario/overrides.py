@@ -20,6 +20,7 @@ import yaml
 
 from grc.core.settings import FieldError
 from grc.scenario import limits
+from grc.scenario.yaml_loader import StrictLoader
 
 _PATH = re.compile(r"[A-Za-z_]\w*(?:\.[A-Za-z_]\w*|\[\d+\])*")
 _TOKEN = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
@@ -49,7 +50,7 @@ def parse_value(text: str, where: str) -> Any:
     """A ``--set`` value as YAML (``0.005`` -> float, ``abc`` -> str), bounded like a file."""
     try:
         limits.check_yaml(text)
-        return yaml.safe_load(text) if text.strip() else ""
+        return yaml.load(text, Loader=StrictLoader) if text.strip() else ""  # noqa: S506 - a SafeLoader
     except (ValueError, yaml.YAMLError) as e:
         problem = getattr(e, "problem", None) or str(e).splitlines()[0]
         raise FieldError(where, f"value {text[:40]!r} is not valid YAML: {problem}") from None
