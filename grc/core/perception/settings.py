@@ -13,6 +13,10 @@ from grc.core.settings import require
 _DIST_MASKS = {3: cv2.DIST_MASK_3, 5: cv2.DIST_MASK_5, "precise": cv2.DIST_MASK_PRECISE}
 
 
+# Longest length setting accepted, metres: far beyond any camera-watched test bed.
+MAX_LENGTH_M = 10.0
+
+
 @dataclass(frozen=True)
 class PerceptionSettings:
     """The scenario's ``perception:`` section.
@@ -81,6 +85,10 @@ class PerceptionSettings:
 
     def __post_init__(self) -> None:
         require(self.influence > 0, "influence", f"must be > 0 metres, got {self.influence}")
+        # Lengths become pixel counts: bound them (a camera sees metres, not 1e308 m).
+        for name in ("influence", "sample_spacing", "sdf_margin"):
+            require(getattr(self, name) <= MAX_LENGTH_M, name,
+                    f"must be <= {MAX_LENGTH_M:g} metres, got {getattr(self, name)}")
         require(self.sample_spacing > 0, "sample_spacing", f"must be > 0 metres, got {self.sample_spacing}")
         require(self.jacobian in ("pinv", "transpose"), "jacobian", f"must be 'pinv' or 'transpose', got {self.jacobian!r}")
         require(0 < self.rcond < 1, "rcond", f"must be in (0, 1), got {self.rcond}")
