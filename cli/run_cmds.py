@@ -144,6 +144,21 @@ def _started_options(exp_dir: Path, given: dict) -> dict:
     return {**given, **recorded}
 
 
+def _recorded_overrides(exp_dir: Path) -> dict:
+    """The ``--set`` overrides an experiment folder's resolved scenario records ({} if none)."""
+    from grc.core.errors import GrcError
+    from grc.scenario import parse_yaml
+    from grc.scenario.limits import read_bounded
+
+    path = exp_dir / "scenario.yaml"
+    try:
+        data = parse_yaml(read_bounded(path), str(path)) if path.is_file() else None
+    except (GrcError, OSError, ValueError):
+        return {}
+    recorded = data.get("overrides") if isinstance(data, dict) else None
+    return dict(recorded) if isinstance(recorded, dict) else {}
+
+
 def _select(s, names) -> tuple:
     """The scenario's controllers named ``names`` (all when empty)."""
     if not names:
@@ -232,6 +247,9 @@ def run(scenario_file, out, sets, resume, **opts) -> None:
 
     s = load_scenario(scenario_file, sets)
     exp_dir = experiment.experiment_dir(out, s)
+    if resume and not sets and (recorded := _recorded_overrides(exp_dir)):
+        sets = recorded  # the experiment was started with --set: resume it with the same
+        s = load_scenario(scenario_file, sets)
     if resume:
         if not exp_dir.is_dir():
             raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")

@@ -133,3 +133,13 @@ def test_a_sweep_never_overwrites_another_sweeps_record(tmp_path):
     assert r.exit_code == 2 and "holds another sweep" in r.output
     assert (out / "sweep.json").read_text() == before
     assert grc(*base, "--set", "perception.influence=0.002,0.01").exit_code == 0  # the same grid: a rerun
+
+
+def test_resume_reapplies_the_overrides_the_experiment_was_started_with(tmp_path):
+    base = ["run", "quick", "--runs", "1", "--controller", "open-loop", "--out", str(tmp_path), "--quiet"]
+    assert grc(*base, "--set", "perception.influence=0.005").exit_code == 0
+    log = tmp_path / "quick" / "open-loop" / "run-000.mcap"
+    before = log.read_bytes()
+    r = grc("run", "quick", "--out", str(tmp_path), "--resume", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert "1 already complete" in r.output and log.read_bytes() == before
