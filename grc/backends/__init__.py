@@ -31,6 +31,7 @@ from grc.backends.pr2.settings import PR2Settings
 from grc.backends.sim.settings import SimSettings
 from grc.core.errors import BackendError
 from grc.core.frame import Calibration, Frame
+from grc.core.settings import FieldError, with_overrides
 from grc.scenario import Scenario
 
 
@@ -80,6 +81,15 @@ def scenario_from_data(data: Any, source: str = "<scenario>") -> Scenario:
 def scenario_schema() -> dict:
     """The JSON Schema of scenario files, with every registered backend's section."""
     return _scenario.json_schema(SETTINGS)
+
+
+def backend_settings(scenario: Scenario, name: str, options: dict[str, Any]) -> Any:
+    """The scenario's ``backend.<name>`` settings with ``options`` overriding fields (as
+    ``make_backend`` passes them); a bad option is a ``BackendError`` naming it."""
+    try:
+        return with_overrides(scenario.backend.of(name), options, f"backend.{name}")
+    except FieldError as e:
+        raise BackendError(f"{name} settings: {e}") from None
 
 
 def make_backend(name: str, scenario: Scenario, **options: Any) -> Backend:

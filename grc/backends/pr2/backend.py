@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from grc.backends import backend_settings
 from grc.backends.pr2.mapping import PlaneMapping, PlaneReading, calibrate, pose_error, reset_path
 from grc.backends.pr2.messages import (
     COMPRESSED_IMAGE,
@@ -54,7 +55,6 @@ from grc.backends.pr2.settings import PR2Settings
 from grc.backends.pr2.tf import TFBuffer
 from grc.core.errors import BackendError
 from grc.core.frame import Calibration, Frame
-from grc.core.settings import FieldError, with_overrides
 
 LOG = logging.getLogger(__name__)
 
@@ -99,10 +99,7 @@ class PR2Backend:
     name = "pr2"
 
     def __init__(self, scenario, **options):
-        try:
-            settings = with_overrides(scenario.backend.of("pr2"), options, "backend.pr2")
-        except FieldError as e:
-            raise BackendError(f"pr2 settings: {e}") from None
+        settings = backend_settings(scenario, "pr2", options)
         self.settings: PR2Settings = settings
         self.scenario = scenario
         self.mapping = PlaneMapping(settings)

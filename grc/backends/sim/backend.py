@@ -62,6 +62,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from grc.backends import backend_settings
 from grc.backends.sim.camera import Camera, LoopOutline, Outline, ParticleOutline, rest_outline
 from grc.backends.sim.lattice import MM_PER_M, Foam, build_foam
 from grc.backends.sim.settings import SimSettings
@@ -81,7 +82,6 @@ from grc.core.geometry import (
     triangulate,
     wrap_angle,
 )
-from grc.core.settings import FieldError, with_overrides
 
 RIGID_TOLERANCE_MM2 = 1.0  # footprint overlap with a rigid obstacle tolerated (grazing), mm^2
 RIGID_SAMPLE_MM = 2.0  # the path is checked at least every 2 mm of any footprint point's travel
@@ -197,10 +197,7 @@ class SimBackend:
     name = "sim"
 
     def __init__(self, scenario, **options):
-        try:
-            settings = with_overrides(scenario.backend.of("sim"), options, "backend.sim")
-        except FieldError as e:
-            raise BackendError(f"sim settings: {e}") from None
+        settings = backend_settings(scenario, "sim", options)
         s = self.settings = settings
         self.scenario = scenario
         world, camera = scenario.real, scenario.camera
