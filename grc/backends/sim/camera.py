@@ -142,10 +142,7 @@ class Camera:
         (nothing when noiseless)."""
         self._forget()
         if self.spec.noise_std > 0:
-            bank = np.rint(rng.normal(0.0, self.spec.noise_std, size=2 * int(np.prod(self.shape))))
-            # Split into saturating uint8 parts: image + up - down clips like the sensor (two
-            # uint8 passes are 10x faster than one cv2.add of int16 noise).
-            self._noise = (np.clip(bank, 0, 255).astype(np.uint8), np.clip(-bank, 0, 255).astype(np.uint8))
+            self._noise = split_noise(np.rint(rng.normal(0.0, self.spec.noise_std, size=2 * int(np.prod(self.shape)))))
         else:
             self._noise = None
 
@@ -207,6 +204,25 @@ class Camera:
                 band[:] = self._base[y0:y1]
                 self._draw(band, [p for p, (a, z) in zip(polys, spans) if a < y1 and z > y0], y0)
         self._drawn = polys
+
+
+def split_noise(bank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Whole-number noise ``bank`` (grey levels, float) as saturating uint8 parts ``(up,
+    down)``: ``image + up - down`` clips like the sensor (two uint8 passes are 10x faster
+    than one cv2.add of int16 noise).
+
+    Equal to ``np.clip(bank, 0, 255).astype(np.uint8)`` and ``np.clip(-bank, 0, 255)...``;
+    cv2's saturating conversion is 10x faster than the clips.
+
+    >>> [p.tolist() for p in split_noise(np.array([-300.0, -2.0, 0.0, 3.0, 400.0]))]
+    [[0, 0, 0, 3, 255], [255, 2, 0, 0, 0]]
+    """
+    column = np.ascontiguousarray(bank, dtype=np.float64).reshape(-1, 1)
+    if len(column) <= 4:  # cv2 would read an array this small as one Scalar
+        return np.clip(column, 0, 255).astype(np.uint8).reshape(-1), np.clip(-column, 0, 255).astype(np.uint8).reshape(-1)
+    up = cv2.add(column, 0.0, dtype=cv2.CV_8U).reshape(-1)
+    down = cv2.subtract(0.0, column, dtype=cv2.CV_8U).reshape(-1)
+    return up, down
 
 
 def _rows(poly: np.ndarray) -> tuple[int, int]:

@@ -91,8 +91,23 @@ def _flat_pixels(image: np.ndarray) -> np.ndarray:
     """Pixels whose 3x3 neighbourhood is flat: not on an edge between two colours.
 
     Edge pixels mix two colours; left in, they can form colour modes of their own."""
-    spread = cv2.morphologyEx(image, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)).max(axis=2)
-    return spread <= 3 * float(np.median(spread)) + 1
+    b, g, r = cv2.split(cv2.morphologyEx(image, cv2.MORPH_GRADIENT, np.ones((3, 3), np.uint8)))
+    spread = cv2.max(cv2.max(b, g), r)  # the largest channel's spread, as .max(axis=2) (16x faster)
+    return spread <= 3 * _median_u8(spread) + 1
+
+
+def _median_u8(values: np.ndarray) -> float:
+    """``float(np.median(values))`` of a uint8 array, from its histogram (no sort).
+
+    >>> v = np.array([[3, 1, 200], [7, 7, 0]], np.uint8)
+    >>> _median_u8(v) == float(np.median(v)), _median_u8(v[:1]) == float(np.median(v[:1]))
+    (True, True)
+    """
+    cum = np.cumsum(np.bincount(values.ravel(), minlength=256))
+    n = values.size
+    lo = int(np.searchsorted(cum, (n - 1) // 2, side="right"))  # sorted[(n - 1) // 2]
+    hi = int(np.searchsorted(cum, n // 2, side="right"))  # sorted[n // 2]
+    return (lo + hi) / 2
 
 
 def _sample_pixels(images, region: np.ndarray | None, blur: int, max_samples: int = 20_000):
