@@ -237,6 +237,8 @@ class SimBackend:
         self._stats_cache: list[tuple | None] = [None] * len(self._mesh.outlines)
         self._block_lo = np.array([p.min(axis=0) for p in foam.polygons]).reshape(-1, 2)
         self._block_hi = np.array([p.max(axis=0) for p in foam.polygons]).reshape(-1, 2)
+        self._block_boxes = [tuple(map(tuple, box)) for box in zip(self._block_lo.tolist(), self._block_hi.tolist())]
+        self._total_cache: tuple[list, tuple[float, float, int]] | None = None
         blocks = np.arange(len(self._mesh.outlines))
         self._block_vertices = [np.flatnonzero(self._mesh.block == b) for b in blocks]
         owner = self._mesh.block[self._mesh.triangles[:, 0]] if len(self._mesh.triangles) else np.zeros(0, int)
@@ -262,6 +264,7 @@ class SimBackend:
         self._camera.reset(self._rng)
         self._outline_cache = [None] * len(self._mesh.outlines)
         self._stats_cache = [None] * len(self._mesh.outlines)
+        self._total_cache = None
         return self.capture()
 
     def capture(self) -> Frame:
@@ -269,8 +272,9 @@ class SimBackend:
         self._check_ready()
         pos = self._engine.positions()
         outlines = self._outlines(pos)
-        image = self._camera.render(outlines, self._engine.pose(), self._rng)
-        return Frame(image=image, pose=self._pose.copy(), t=self._t, truth=self._truth(pos, outlines))
+        robot = self._engine.pose()
+        image = self._camera.render(outlines, robot, self._rng)
+        return Frame(image=image, pose=self._pose.copy(), t=self._t, truth=self._truth(pos, outlines, robot))
 
     def move_to(self, pose) -> np.ndarray:
         """Drive the robot to ``pose`` (``[x, y, theta]``, m and rad) plus the actuator
@@ -364,16 +368,19 @@ class SimBackend:
 
     # ---------------------------------------------------------------- truth
 
-    def _truth(self, pos: np.ndarray, outlines: list[np.ndarray | None]) -> dict[str, float]:
-        """Validation-only geometry (module docstring): areas mm^2, lengths m."""
+    def _truth(self, pos: np.ndarray, outlines: list[np.ndarray | None], pose: np.ndarray) -> dict[str, float]:
+        """Validation-only geometry (module docstring): areas mm^2, lengths m; ``pose`` is
+        the engine's ``[x mm, y mm, theta rad]``."""
         foam = self._foam
-        pose = self._engine.pose()
         pieces = [transform_points(pose, p) for p in self._truth_pieces]
         samples = transform_points(pose, self._truth_samples)
-        lo, hi = samples.min(axis=0), samples.max(axis=0)
+        (lo_x, lo_y), (hi_x, hi_y) = samples.min(axis=0).tolist(), samples.max(axis=0).tolist()
         penetration = depth = 0.0
-        near = ~(np.any(self._block_hi < lo, axis=1) | np.any(self._block_lo > hi, axis=1))
-        for b in np.flatnonzero(near):
+        # The blocks whose bounding box meets the footprint's, in plain floats: eight
+        # numpy reductions per frame cost more than the test.
+        near = [b for b, ((bx0, by0), (bx1, by1)) in enumerate(self._block_boxes)
+                if not (bx1 < lo_x or by1 < lo_y or bx0 > hi_x or by0 > hi_y)]
+        for b in near:
             poly = foam.polygons[b]
             area, overlaps = overlap_area(poly, pieces)
             if not overlaps:
@@ -386,11 +393,7 @@ class SimBackend:
             if inside.any():
                 depth = max(depth, float(nearest_on_boundary(candidates[inside], poly)[0].max()))
         rigid = sum(overlap_area(poly, pieces)[0] for poly in self._rigid)
-        compressed, disp, inverted = 0.0, 0.0, 0
-        for b, stats in enumerate(self._block_stats(pos, outlines)):
-            compressed += stats[0]
-            disp = max(disp, stats[1])
-            inverted += stats[2]
+        compressed, disp, inverted = self._stats_total(pos, outlines)
         return {
             "penetration_mm2": float(penetration),
             "peak_penetration_m": depth / MM_PER_M,
@@ -399,6 +402,21 @@ class SimBackend:
             "rigid_penetration_mm2": float(rigid),
             "inverted_triangles": float(inverted),
         }
+
+    def _stats_total(self, pos: np.ndarray, outlines: list[np.ndarray | None]) -> tuple[float, float, int]:
+        """``_block_stats`` summed over the blocks (area lost, largest displacement,
+        inverted triangles), in block order; reused while no block's outline changed."""
+        entries = self._outline_cache
+        last = self._total_cache
+        if last is not None and all(a is b for a, b in zip(last[0], entries)):
+            return last[1]
+        compressed, disp, inverted = 0.0, 0.0, 0
+        for stats in self._block_stats(pos, outlines):
+            compressed += stats[0]
+            disp = max(disp, stats[1])
+            inverted += stats[2]
+        self._total_cache = (list(entries), (compressed, disp, inverted))
+        return compressed, disp, inverted
 
     def _block_stats(self, pos: np.ndarray, outlines: list[np.ndarray | None]) -> list[tuple[float, float, int]]:
         """Per block: area lost (mm^2), largest vertex displacement (mm), inverted
