@@ -47,3 +47,15 @@ def test_flat_pixels_are_the_reference(seed, h, w, noise):
     image[h // 3 :, : w // 2] = rng.integers(0, 256, 3)
     image = np.clip(image + rng.normal(0, noise, image.shape), 0, 255).astype(np.uint8)
     np.testing.assert_array_equal(_flat_pixels(image), _flat_pixels_reference(image))
+
+
+@hsettings(max_examples=40, deadline=None)
+@given(st.binary(max_size=5000), st.integers(1, 4))
+def test_reused_zstd_writes_zstandards_bytes(data, repeat):
+    import zstandard
+
+    import grc.logs.writer  # noqa: F401 - installs the reused compressor
+    import mcap.writer
+
+    for _ in range(repeat):  # reuse: the compressor keeps no state between frames
+        assert mcap.writer.zstandard.compress(data * repeat) == zstandard.compress(data * repeat)

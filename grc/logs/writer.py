@@ -16,7 +16,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import threading
+
+import mcap.writer
 import numpy as np
+import zstandard
 from mcap.exceptions import McapError
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 
@@ -29,6 +33,30 @@ from grc.logs.mcapio import fsync_dir
 from grc.logs.records import Meta, Plan, Replan, Step, Summary
 
 _RECORD_OF = {ch.META: Meta, ch.PLAN: Plan, ch.STEP: Step, ch.SUMMARY: Summary, ch.REPLAN: Replan}
+
+
+class _ReusedZstd:
+    """What mcap's writer calls as ``zstandard.compress``, with one compressor per thread.
+
+    The writer closes a chunk at every step (a run has ~300), and ``zstandard.compress``
+    builds a compressor for each (~60 us; the compression itself ~10 us). A reused
+    ``ZstdCompressor()`` at the same default level writes the same bytes
+    (tests/test_speed.py).
+    """
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def compress(self, data: bytes) -> bytes:
+        """``zstandard.compress(data)``, byte for byte."""
+        compressor = getattr(self._local, "compressor", None)
+        if compressor is None:
+            compressor = self._local.compressor = zstandard.ZstdCompressor()
+        return compressor.compress(data)
+
+
+if getattr(mcap.writer, "zstandard", None) is zstandard:  # as mcap imports it; leave any other alone
+    mcap.writer.zstandard = _ReusedZstd()
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 
