@@ -4,6 +4,8 @@ ones."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 from hypothesis import given, settings as hsettings, strategies as st
@@ -59,3 +61,117 @@ def test_reused_zstd_writes_zstandards_bytes(data, repeat):
 
     for _ in range(repeat):  # reuse: the compressor keeps no state between frames
         assert mcap.writer.zstandard.compress(data * repeat) == zstandard.compress(data * repeat)
+
+
+# ---------------------------------------------------------------- caches across executions
+
+QUICK = str(__import__("pathlib").Path(__file__).resolve().parents[1] / "scenarios" / "quick.yaml")
+
+
+def _quick():
+    from grc.backends import load_scenario
+    from grc.plan import plan_scenario
+
+    scenario = load_scenario(QUICK)
+    return scenario, plan_scenario(scenario)
+
+
+def _execute(scenario, plan, spec, seed):
+    from grc.backends import make_backend
+    from grc.run.loop import execute
+
+    backend = make_backend("sim", scenario)
+    try:
+        out = execute(scenario, plan, spec, backend, seed)
+    finally:
+        backend.close()
+    out.pop("wall_s"), out.pop("timing")
+    return out
+
+
+def test_executions_are_the_same_with_and_without_the_caches(monkeypatch):
+    from grc.backends.sim import camera
+    from grc.run import loop
+
+    scenario, plan = _quick()
+    specs = scenario.controllers[:2]
+    monkeypatch.setattr(loop, "CALIBRATIONS", loop.CalibrationCache())
+    cached = [_execute(scenario, plan, spec, 7) for spec in specs]
+    assert (loop.CALIBRATIONS.hits, loop.CALIBRATIONS.misses) == (1, 1)  # the second controller hit
+    monkeypatch.setattr(loop, "CALIBRATIONS", loop.CalibrationCache(size=0))
+    monkeypatch.setattr(camera, "NOISE_BANKS", camera.NoiseBanks(size=0))
+    fresh = [_execute(scenario, plan, spec, 7) for spec in specs]
+    assert cached == fresh
+
+
+def _references(seed: int):
+    from grc.backends import make_backend
+
+    scenario, _ = _quick()
+    backend = make_backend("sim", scenario)
+    frames = [backend.reset(seed)] + [backend.capture() for _ in range(scenario.camera.noise_floor_frames - 1)]
+    backend.close()
+    return scenario, backend.calibration, frames
+
+
+def test_calibration_cache_hits_only_on_equal_inputs_and_its_models_are_read_only():
+    import pytest
+
+    from grc.core import perception
+    from grc.run.loop import CalibrationCache
+
+    scenario, calibration, frames = _references(1)
+    cache = CalibrationCache(size=2)
+    model, sdf = cache.calibrate(frames, calibration, scenario)
+    again, sdf_again = cache.calibrate([f.image.copy() for f in frames], calibration, scenario)
+    assert (again, sdf_again) == (model, sdf) and (cache.hits, cache.misses) == (1, 1)
+    with pytest.raises(ValueError):
+        model.reference.mask[0, 0] = True  # shared between executions: nobody writes
+    fresh = perception.calibrate(frames, calibration, scenario.perception, foam_region=perception.polygon_mask(
+        [b.polygon for b in scenario.model.deformable_blocks()], calibration))
+    np.testing.assert_array_equal(fresh.reference.mask, model.reference.mask)
+    np.testing.assert_array_equal(fresh.segmentation.transform, model.segmentation.transform)
+    assert fresh.reference.area_mm2 == model.reference.area_mm2
+
+    changed = [f.image.copy() for f in frames]
+    changed[-1][0, 0, 0] ^= 1  # one grey level of one pixel of one frame: another model
+    assert cache.calibrate(changed, calibration, scenario)[0] is not model
+    other = dataclasses.replace(scenario, perception=perception.PerceptionSettings(influence=0.02))
+    assert cache.calibrate(frames, calibration, other)[0] is not model
+    assert cache.misses == 3 and len(cache._models) == 2  # the oldest was evicted
+    assert cache.calibrate(frames, calibration, scenario)[0] is not model
+
+
+def test_calibration_cache_refuses_a_bad_reference_every_time():
+    import pytest
+
+    from grc.core.errors import PerceptionError
+    from grc.run.loop import CalibrationCache
+
+    scenario, calibration, frames = _references(2)
+    blank = [np.full_like(f.image, 128) for f in frames]  # one colour: no foam to find
+    cache = CalibrationCache()
+    for _ in range(2):
+        with pytest.raises(PerceptionError):
+            cache.calibrate(blank, calibration, scenario)
+    assert len(cache._models) == 0
+
+
+@given(st.integers(0, 2**63 - 1), st.sampled_from([0.5, 4.0, 300.0]), st.integers(5, 3000))
+def test_a_cached_noise_bank_is_the_drawn_one_and_the_generator_goes_on_alike(seed, std, n):
+    from grc.backends.sim.camera import NoiseBanks
+
+    banks = NoiseBanks(size=1)
+    first = np.random.default_rng(seed)
+    up, down = banks.draw(first, std, n)
+    second = np.random.default_rng(seed)
+    up2, down2 = banks.draw(second, std, n)  # a hit
+    plain = np.random.default_rng(seed)
+    expected = split_noise(np.rint(plain.normal(0.0, std, size=n)))
+    for got in ((up, down), (up2, down2)):
+        np.testing.assert_array_equal(got[0], expected[0])
+        np.testing.assert_array_equal(got[1], expected[1])
+    assert first.integers(0, 2**62) == second.integers(0, 2**62) == plain.integers(0, 2**62)
+    assert not up2.flags.writeable
+    other = banks.draw(np.random.default_rng(seed + 1), std, n)  # another state: drawn afresh
+    assert other[0] is not up

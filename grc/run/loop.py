@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -119,10 +120,7 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
         frame = backend.reset(seed)
         references = [frame] + [backend.capture() for _ in range(scenario.camera.noise_floor_frames - 1)]
         t = timings.add("camera", t)
-        expected = perception.polygon_mask([b.polygon for b in scenario.model.deformable_blocks()], backend.calibration)
-        model = perception.calibrate(references, backend.calibration, settings, foam_region=expected)
-        perception.check_reference_area(model.reference, float(expected.sum()) * model.reference.pixel_mm2)
-        undeformed = perception.signed_distance(model.reference.mask, backend.calibration)
+        model, undeformed = CALIBRATIONS.calibrate(references, backend.calibration, scenario)
         t = timings.add("perception", t)
         if writer is not None:
             _log_start(writer, scenario, plan, frame, backend)
@@ -184,6 +182,55 @@ def execute(scenario: Scenario, plan: Plan, spec: control.ControllerSpec, backen
     if writer is not None:
         writer.summary(summary)
     return summary.message()
+
+
+class CalibrationCache:
+    """Perception models, and the undeformed foam's SDF, by the digest of what they are
+    made from (``perception.calibration_key``): the newest ``size`` of them.
+
+    With common random numbers, run ``r`` of every controller calibrates on the same
+    reference frames, so an experiment calibrates once per run, not once per execution
+    (~50 ms each). The key covers every input, so a hit is the model ``calibrate`` would
+    make; its arrays are made read-only, so no execution can change another's. Tasks
+    reach a worker controller by controller (``grc.run.experiment.tasks_for``): ``size``
+    must reach the runs per controller for the later controllers to hit.
+    """
+
+    def __init__(self, size: int = 16):
+        self.size = size
+        self._models: OrderedDict[bytes, tuple[perception.PerceptionModel, perception.Field]] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def calibrate(self, references, calibration, scenario: Scenario
+                  ) -> tuple[perception.PerceptionModel, perception.Field]:
+        """The model of ``references`` (``perception.calibrate`` on the model world's foam,
+        checked against its area) and the SDF of its reference mask."""
+        settings = scenario.perception
+        expected = perception.polygon_mask([b.polygon for b in scenario.model.deformable_blocks()], calibration)
+        key = perception.calibration_key(references, calibration, settings, foam_region=expected)
+        found = self._models.get(key)
+        if found is not None:
+            self._models.move_to_end(key)
+            self.hits += 1
+            return found
+        self.misses += 1
+        model = perception.calibrate(references, calibration, settings, foam_region=expected)
+        perception.check_reference_area(model.reference, float(expected.sum()) * model.reference.pixel_mm2)
+        undeformed = perception.signed_distance(model.reference.mask, calibration)
+        for array in (model.reference.mask, model.reference.frequency, model.segmentation.foam_bgr,
+                      model.segmentation.foam_cov, model.segmentation.modes_bgr, model.segmentation.separations,
+                      model.segmentation.transform, undeformed.values):
+            if isinstance(array, np.ndarray):
+                array.flags.writeable = False
+        if self.size > 0:
+            self._models[key] = (model, undeformed)
+            while len(self._models) > self.size:
+                self._models.popitem(last=False)
+        return model, undeformed
+
+
+# This process's calibrations (each process of a pool has its own).
+CALIBRATIONS = CalibrationCache()
 
 
 def _summary(status: str, reason: str, planned_states: int, seed: int, run: int, *, total_cost: float = 0.0,

@@ -16,6 +16,7 @@ engine such as XPBD: the outline is the loop's vertices where they are).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
@@ -142,7 +143,7 @@ class Camera:
         (nothing when noiseless)."""
         self._forget()
         if self.spec.noise_std > 0:
-            self._noise = split_noise(np.rint(rng.normal(0.0, self.spec.noise_std, size=2 * int(np.prod(self.shape)))))
+            self._noise = NOISE_BANKS.draw(rng, float(self.spec.noise_std), 2 * int(np.prod(self.shape)))
         else:
             self._noise = None
 
@@ -204,6 +205,40 @@ class Camera:
                 band[:] = self._base[y0:y1]
                 self._draw(band, [p for p, (a, z) in zip(polys, spans) if a < y1 and z > y0], y0)
         self._drawn = polys
+
+
+class NoiseBanks:
+    """Camera noise banks by the generator state they are drawn from: the newest ``size``.
+
+    With common random numbers, run ``r`` of every controller resets its camera from the
+    same generator state, and drawing the bank (1.5 M normals at 420 x 580) is ~25 ms. A
+    hit returns the bank that state draws and leaves the generator in the state the draw
+    leaves it in, so every later draw is unchanged. Banks are read-only.
+    """
+
+    def __init__(self, size: int = 16):
+        self.size = size
+        self._banks: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, dict]] = OrderedDict()
+
+    def draw(self, rng: np.random.Generator, std: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """``split_noise(np.rint(rng.normal(0.0, std, size=n)))``, advancing ``rng`` as it does."""
+        key = (repr(rng.bit_generator.state), std, n)
+        found = self._banks.get(key)
+        if found is not None:
+            self._banks.move_to_end(key)
+            rng.bit_generator.state = found[2]
+            return found[0], found[1]
+        up, down = split_noise(np.rint(rng.normal(0.0, std, size=n)))
+        up.flags.writeable = down.flags.writeable = False
+        if self.size > 0:
+            self._banks[key] = (up, down, rng.bit_generator.state)
+            while len(self._banks) > self.size:
+                self._banks.popitem(last=False)
+        return up, down
+
+
+# This process's banks (each process of a pool has its own).
+NOISE_BANKS = NoiseBanks()
 
 
 def split_noise(bank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -72,7 +72,15 @@ from grc.core.perception.gradient import Gradient, footprint_samples, gradient_f
 from grc.core.perception.sdf import Field, signed_distance
 from grc.core.perception.segmentation import SegmentationModel, fit_segmentation, segment
 from grc.core.perception.settings import PerceptionSettings
-from grc.core.perception.view import PerceptionModel, View, calibrate, config_gradient, observe, observe_window
+from grc.core.perception.view import (
+    PerceptionModel,
+    View,
+    calibrate,
+    calibration_key,
+    config_gradient,
+    observe,
+    observe_window,
+)
 
 __all__ = [
     "PerceptionError",
@@ -94,6 +102,7 @@ __all__ = [
     "PerceptionModel",
     "View",
     "calibrate",
+    "calibration_key",
     "observe",
     "observe_window",
     "config_gradient",

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from typing import Literal
 
@@ -94,6 +95,51 @@ def calibrate(
     seg = fit_segmentation(images, settings, foam_bgr=foam_bgr, foam_region=foam_region)
     reference = measure_reference([segment(img, seg) for img in images], calibration, settings)
     return PerceptionModel(calibration, seg, reference)
+
+
+def calibration_key(
+    reference_frames,
+    calibration: Calibration,
+    settings: PerceptionSettings,
+    *,
+    foam_bgr=None,
+    foam_region: np.ndarray | None = None,
+) -> bytes:
+    """Digest of everything ``calibrate`` reads: equal keys, equal models.
+
+    For reusing a calibration: with common random numbers, run ``r`` of every controller
+    sees the same reference frames.
+
+    Parameters
+    ----------
+    reference_frames, calibration, settings, foam_bgr, foam_region
+        As for ``calibrate``.
+
+    Returns
+    -------
+    bytes
+        A 32-byte BLAKE2b digest of the frames' pixels and shapes, the homography and
+        image size, the settings and the foam hint.
+    """
+    h = hashlib.blake2b(digest_size=32)
+
+    def add(array) -> None:
+        a = np.ascontiguousarray(array)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.data if a.size else b"")
+
+    images = _images(reference_frames)
+    h.update(len(images).to_bytes(4, "little"))
+    for img in images:
+        add(img)
+    add(np.asarray(calibration.homography, dtype=np.float64))
+    h.update(repr(tuple(int(v) for v in calibration.image_size)).encode())
+    h.update(repr(settings).encode())
+    for hint in (foam_bgr, foam_region):
+        h.update(b"-" if hint is None else b"+")
+        if hint is not None:
+            add(np.asarray(hint))
+    return h.digest()
 
 
 def _check_size(image: np.ndarray, calibration: Calibration) -> None:
