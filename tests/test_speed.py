@@ -175,3 +175,45 @@ def test_a_cached_noise_bank_is_the_drawn_one_and_the_generator_goes_on_alike(se
     assert not up2.flags.writeable
     other = banks.draw(np.random.default_rng(seed + 1), std, n)  # another state: drawn afresh
     assert other[0] is not up
+
+
+def _bilinear_reference(values, at):
+    h, w = values.shape
+    c = np.clip(at[..., 0], 0, w - 1)
+    r = np.clip(at[..., 1], 0, h - 1)
+    c0 = np.minimum(c.astype(np.intp), max(w - 2, 0))
+    r0 = np.minimum(r.astype(np.intp), max(h - 2, 0))
+    fc, fr = c - c0, r - r0
+    c1, r1 = np.minimum(c0 + 1, w - 1), np.minimum(r0 + 1, h - 1)
+    top = values[r0, c0] * (1 - fc) + values[r0, c1] * fc
+    bottom = values[r1, c0] * (1 - fc) + values[r1, c1] * fc
+    return top * (1 - fr) + bottom * fr
+
+
+@hsettings(max_examples=80, deadline=None)
+@given(st.integers(1, 9), st.integers(1, 9), st.integers(0, 2**32 - 1), st.integers(1, 40))
+def test_flat_bilinear_is_the_two_dimensional_one(h, w, seed, n):
+    from grc.core.frame import Calibration
+    from grc.core.perception.sdf import Field
+
+    rng = np.random.default_rng(seed)
+    values = rng.normal(0.0, 0.01, (h, w)).astype(np.float32)
+    field = Field(values, (3, 4), 0.05, Calibration.scaled(1000.0, (0.1, 0.1)))
+    at = rng.uniform(-3.0, max(h, w) + 3.0, (n, 5, 2))  # clamped beyond every edge too
+    at[0, 0] = [w - 1, h - 1]  # exactly on the last pixel centre
+    assert field._bilinear(at).tobytes() == _bilinear_reference(values, at).tobytes()
+
+
+@hsettings(max_examples=80, deadline=None)
+@given(st.integers(1, 30), st.integers(1, 30), st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
+def test_foam_read_test_is_the_two_dimensional_one(h, w, seed, density):
+    from grc.core.perception.gradient import _touches_foam
+
+    rng = np.random.default_rng(seed)
+    mask = rng.random((h, w)) < density * 0.05
+    px = rng.uniform(-5.0, max(h, w) + 5.0, (int(rng.integers(1, 20)), 2))
+    base = np.floor(px).astype(np.intp)
+    steps = np.arange(-1, 3)
+    cols = np.clip(base[:, 0, None] + steps, 0, w - 1)
+    rows = np.clip(base[:, 1, None] + steps, 0, h - 1)
+    assert _touches_foam(mask, px) == bool(mask[rows[:, :, None], cols[:, None, :]].any())

@@ -73,7 +73,7 @@ def _touches_foam(mask: np.ndarray, px: np.ndarray) -> bool:
     steps = np.arange(-1, 3)
     cols = np.clip(base[:, 0, None] + steps, 0, w - 1)  # (n, 4)
     rows = np.clip(base[:, 1, None] + steps, 0, h - 1)
-    return bool(mask[rows[:, :, None], cols[:, None, :]].any())
+    return bool(np.take(mask.reshape(-1), (rows * w)[:, :, None] + cols[:, None, :]).any())  # 3x the 2-d index
 
 
 def _solve(a: np.ndarray, b: np.ndarray, settings: PerceptionSettings, n_active: int) -> np.ndarray:
