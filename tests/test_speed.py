@@ -217,3 +217,10 @@ def test_foam_read_test_is_the_two_dimensional_one(h, w, seed, density):
     cols = np.clip(base[:, 0, None] + steps, 0, w - 1)
     rows = np.clip(base[:, 1, None] + steps, 0, h - 1)
     assert _touches_foam(mask, px) == bool(mask[rows[:, :, None], cols[:, None, :]].any())
+
+
+@given(arrays(np.float64, st.tuples(st.integers(1, 4), st.integers(1, 50)), elements=st.integers(0, 6).map(float)))
+def test_nearest_centre_is_argmin_ties_included(d):
+    from grc.core.perception.segmentation import _nearest
+
+    np.testing.assert_array_equal(_nearest(d), d.argmin(axis=0))  # small integers: many ties
