@@ -170,7 +170,10 @@ def pose_in_frame(pose: Any, log_ns: int, frame_id: str = "world") -> dict[str, 
     frame_id : str
         Frame of reference.
     """
-    x, y, theta = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
+    if isinstance(pose, list) and len(pose) == 3 and all(type(v) is float for v in pose):
+        x, y, theta = pose  # the loop's poses, already floats: no array round trip
+    else:
+        x, y, theta = (float(v) for v in np.asarray(pose, dtype=float).reshape(3))
     return {"timestamp": stamp(log_ns), "frame_id": frame_id,
             "pose": {"position": {"x": x, "y": y, "z": 0.0}, "orientation": quaternion(theta)}}
 

@@ -33,6 +33,8 @@ from grc.logs.mcapio import fsync_dir
 from grc.logs.records import Meta, Plan, Replan, Step, Summary
 
 _RECORD_OF = {ch.META: Meta, ch.PLAN: Plan, ch.STEP: Step, ch.SUMMARY: Summary, ch.REPLAN: Replan}
+# Per topic: written at most once, and its required keys (looked up per message otherwise).
+_CHECKS = {spec.topic: (spec.once, ch.required_keys(spec.topic)) for spec in ch.CHANNELS}
 
 
 class _ReusedZstd:
@@ -257,12 +259,12 @@ class RunWriter:
             raise LogError(f"{self.part_path}: write to {topic} after {ch.SUMMARY} (it must be last)")
         if topic != ch.META and not self._counts[ch.META]:
             raise LogError(f"{self.part_path}: write {ch.META} before {topic}")
-        spec = ch.BY_TOPIC[topic]
-        if spec.once and self._counts[topic]:
+        once, required = _CHECKS[topic]
+        if once and self._counts[topic]:
             raise LogError(f"{self.part_path}: {topic} is written once per run")
         if not isinstance(message, Mapping):
             raise LogError(f"{topic}: message must be a mapping, got {type(message).__name__}")
-        missing = [k for k in ch.required_keys(topic) if k not in message]
+        missing = [k for k in required if k not in message]
         if missing:
             raise LogError(f"{topic}: message lacks required keys {', '.join(missing)}")
         data = _dumps(message, topic)
