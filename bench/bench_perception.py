@@ -2,9 +2,11 @@
 
 Run as a script: ``python bench/bench_perception.py`` (``--reps N``); with
 ``--execution scenarios/paper.yaml`` it times whole sim executions instead, split by the
-loop's timers. Not part of the test run. Prints the median (and 90th percentile) time of each stage and of the whole
-cycle at 1 and 2 px/mm, then the accuracy and speed of the three distance-transform
-masks on an analytic disk.
+loop's timers; adding ``--parts`` splits logged executions by the loop's parts outside
+the physics (``PARTS``), so two versions compare run with each one's python. Not part of
+the test run. Prints the median (and 90th percentile) time of each stage and of the
+whole cycle at 1 and 2 px/mm, then the accuracy and speed of the three
+distance-transform masks on an analytic disk.
 
 The frame is paper-sized (0.42 x 0.58 m) with the paper's foam blocks: three rows of
 rectangles at y = 85-165, 250-330 and 415-495 mm with 70-90 mm gaps, drawn in the sim's
@@ -181,14 +183,102 @@ def print_cpu(stats: pstats.Stats, executions: int) -> None:
           + f"; perception {sum(parts.values()):.3f}; execute {cum('execute', 'loop.py'):.3f}")
 
 
+# The loop's parts outside the physics engine, each a function some call of the loop
+# reaches through its module attribute: (label, module, attribute). An attribute a
+# version of grc lacks is skipped, so one script times any version (run it with that
+# version's python).
+PARTS = (
+    ("camera: engine reset (physics)", "grc.backends.sim.pymunk_foam", "PymunkFoam.reset"),
+    ("camera: noise bank (reset)", "grc.backends.sim.camera", "Camera.reset"),
+    ("camera: render", "grc.backends.sim.camera", "Camera.render"),
+    ("camera: truth", "grc.backends.sim.backend", "SimBackend._truth"),
+    ("perception: calibrate", "grc.core.perception", "calibrate"),
+    ("perception: calibration key", "grc.core.perception", "calibration_key"),
+    ("perception: observe", "grc.core.perception", "observe"),
+    ("perception: gradient", "grc.core.perception", "config_gradient"),
+    ("perception: penetration", "grc.run.loop", "_penetration"),
+    ("control: step", "grc.core.control", "step"),
+    ("logging: per state", "grc.run.loop", "_log_step"),
+    ("logging: start", "grc.run.loop", "_log_start"),
+    ("logging: summary, close", "grc.logs.writer", "RunWriter.close"),
+)
+
+
+def _wrap(totals: dict[str, list[float]], label: str, module: str, attribute: str) -> bool:
+    """Time every call of ``module.attribute`` (``Class.method`` allowed) into ``totals[label]``."""
+    import importlib
+
+    try:
+        owner = importlib.import_module(module)
+        *path, name = attribute.split(".")
+        for part in path:
+            owner = getattr(owner, part)
+        inner = getattr(owner, name)
+    except (ImportError, AttributeError):
+        return False
+
+    def timed_call(*a, **k):
+        t0 = time.perf_counter()
+        try:
+            return inner(*a, **k)
+        finally:
+            totals[label][-1] += time.perf_counter() - t0
+
+    setattr(owner, name, timed_call)
+    return True
+
+
+def parts_bench(scenario_path: str, controller: str, executions: int) -> None:
+    """Wall seconds per execution in each part of ``PARTS`` (wrapped, not profiled), for
+    executions logged to a temporary folder as ``grc run`` logs them: the breakdown to
+    compare two versions of grc by (run it with each one's python, alternately)."""
+    import tempfile
+    from pathlib import Path
+
+    from grc.backends import load_scenario, make_backend
+    from grc.logs import RunWriter
+    from grc.plan import plan_scenario
+    from grc.run import loop
+
+    scenario = load_scenario(scenario_path)
+    plan = plan_scenario(scenario)
+    spec = next(c for c in scenario.controllers if c.name == controller)
+    totals: dict[str, list[float]] = {label: [] for label, *_ in PARTS}
+    present = [label for label, module, attribute in PARTS if _wrap(totals, label, module, attribute)]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(executions):
+            for label in present:
+                totals[label].append(0.0)
+            backend = make_backend("sim", scenario)
+            try:
+                with RunWriter(Path(tmp) / f"run-{i:03d}.mcap") as writer:
+                    writer.meta(loop._meta(scenario, spec, "sim", scenario.seed + i, i))
+                    rows.append(loop.execute(scenario, plan, spec, backend, scenario.seed + i, writer=writer, run=i))
+            finally:
+                backend.close()
+    print(f"\n{scenario.name} / {controller}: median ms per execution over {executions} ({len(plan.states) - 1} states)")
+    for label in present:
+        print(f"  {label:34s} {np.median(totals[label]) * 1e3:8.1f}")
+    for part in rows[0]["timing"]:
+        print(f"  {'timer: ' + part:34s} {np.median([r['timing'][part] for r in rows]) * 1e3:8.1f}")
+    print(f"  {'wall':34s} {np.median([r['wall_s'] for r in rows]) * 1e3:8.1f}")
+    print(f"  costs {[round(r['total_cost']) for r in rows]}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--reps", type=int, default=200)
     parser.add_argument("--execution", metavar="SCENARIO", help="also time whole sim executions of SCENARIO")
     parser.add_argument("--controller", default="grc-one-step")
     parser.add_argument("--executions", type=int, default=3)
+    parser.add_argument("--parts", action="store_true",
+                        help="with --execution: wall ms per part of the loop (logged executions, no profiler)")
     args = parser.parse_args()
     print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads")
+    if args.execution and args.parts:
+        parts_bench(args.execution, args.controller, args.executions)
+        return
     if args.execution:
         execution_bench(args.execution, args.controller, args.executions)
         return
