@@ -3,7 +3,7 @@
 Run as a script: ``python bench/bench_perception.py`` (``--reps N``); with
 ``--execution scenarios/paper.yaml`` it times whole sim executions instead, split by the
 loop's timers; adding ``--parts`` splits logged executions by the loop's parts outside
-the physics (``PARTS``), so two versions compare run with each one's python. Not part of
+the physics (``PARTS``, CPU time), so two versions compare run with each one's python. Not part of
 the test run. Prints the median (and 90th percentile) time of each stage and of the
 whole cycle at 1 and 2 px/mm, then the accuracy and speed of the three
 distance-transform masks on an analytic disk.
@@ -188,6 +188,7 @@ def print_cpu(stats: pstats.Stats, executions: int) -> None:
 # version of grc lacks is skipped, so one script times any version (run it with that
 # version's python).
 PARTS = (
+    ("physics: engine moves", "grc.backends.sim.pymunk_foam", "PymunkFoam.move"),
     ("camera: engine reset (physics)", "grc.backends.sim.pymunk_foam", "PymunkFoam.reset"),
     ("camera: noise bank (reset)", "grc.backends.sim.camera", "Camera.reset"),
     ("camera: render", "grc.backends.sim.camera", "Camera.render"),
@@ -205,7 +206,9 @@ PARTS = (
 
 
 def _wrap(totals: dict[str, list[float]], label: str, module: str, attribute: str) -> bool:
-    """Time every call of ``module.attribute`` (``Class.method`` allowed) into ``totals[label]``."""
+    """Time every call of ``module.attribute`` (``Class.method`` allowed) into ``totals[label]``:
+    CPU seconds of the process (OpenCV's threads included), which a shared machine's load
+    inflates less than wall seconds."""
     import importlib
 
     try:
@@ -218,18 +221,18 @@ def _wrap(totals: dict[str, list[float]], label: str, module: str, attribute: st
         return False
 
     def timed_call(*a, **k):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         try:
             return inner(*a, **k)
         finally:
-            totals[label][-1] += time.perf_counter() - t0
+            totals[label][-1] += time.process_time() - t0
 
     setattr(owner, name, timed_call)
     return True
 
 
 def parts_bench(scenario_path: str, controller: str, executions: int) -> None:
-    """Wall seconds per execution in each part of ``PARTS`` (wrapped, not profiled), for
+    """CPU seconds per execution in each part of ``PARTS`` (wrapped, not profiled), for
     executions logged to a temporary folder as ``grc run`` logs them: the breakdown to
     compare two versions of grc by (run it with each one's python, alternately)."""
     import tempfile
@@ -257,7 +260,8 @@ def parts_bench(scenario_path: str, controller: str, executions: int) -> None:
                     rows.append(loop.execute(scenario, plan, spec, backend, scenario.seed + i, writer=writer, run=i))
             finally:
                 backend.close()
-    print(f"\n{scenario.name} / {controller}: median ms per execution over {executions} ({len(plan.states) - 1} states)")
+    print(f"\n{scenario.name} / {controller}: median CPU ms per execution over {executions} "
+          f"({len(plan.states) - 1} states; timers: the loop's wall ms)")
     for label in present:
         print(f"  {label:34s} {np.median(totals[label]) * 1e3:8.1f}")
     for part in rows[0]["timing"]:
@@ -273,7 +277,7 @@ def main() -> None:
     parser.add_argument("--controller", default="grc-one-step")
     parser.add_argument("--executions", type=int, default=3)
     parser.add_argument("--parts", action="store_true",
-                        help="with --execution: wall ms per part of the loop (logged executions, no profiler)")
+                        help="with --execution: CPU ms per part of the loop (logged executions, no profiler)")
     args = parser.parse_args()
     print(f"OpenCV {cv2.__version__}, {cv2.getNumThreads()} threads")
     if args.execution and args.parts:

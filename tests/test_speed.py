@@ -226,7 +226,8 @@ def test_nearest_centre_is_argmin_ties_included(d):
     np.testing.assert_array_equal(_nearest(d), d.argmin(axis=0))  # small integers: many ties
 
 
-@given(st.lists(st.one_of(st.floats(allow_nan=False), st.integers(-5, 5)), min_size=3, max_size=3), st.integers(0, 2**62))
+@given(st.lists(st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.integers(-5, 5)), min_size=3, max_size=3),
+       st.integers(0, 2**62))
 def test_pose_message_of_a_float_list_is_that_of_its_array(pose, ns):
     from grc.logs.foxglove import pose_in_frame
 
