@@ -233,3 +233,44 @@ def test_pose_message_of_a_float_list_is_that_of_its_array(pose, ns):
 
     floats = [float(v) for v in pose]
     assert pose_in_frame(floats, ns) == pose_in_frame(np.asarray(pose, dtype=float), ns) == pose_in_frame(pose, ns)
+
+
+# ---------------------------------------------------------------- exact distance transforms
+
+
+@hsettings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.tuples(st.integers(2, 120), st.integers(2, 120)), st.integers(0, 6),
+       st.sampled_from([cv2.DIST_MASK_3, cv2.DIST_MASK_5, cv2.DIST_MASK_PRECISE]))
+def test_distance_transform_is_the_same_on_any_thread_count_and_exact(seed, shape, count, code):
+    from grc.core.perception.sdf import distance_transform
+
+    image = np.where(_blobs(seed, shape, count, False), 0, 1).astype(np.uint8)
+    threads, ipp = cv2.getNumThreads(), cv2.ipp.useIPP()
+    try:
+        cv2.setNumThreads(1)
+        one = distance_transform(image, code)
+        cv2.setNumThreads(4)
+        four = distance_transform(image, code)
+    finally:
+        cv2.setNumThreads(threads)
+    assert one.tobytes() == four.tobytes()
+    assert cv2.ipp.useIPP() == ipp  # the flag is left as it was
+    if code == cv2.DIST_MASK_PRECISE and (image == 0).any():
+        zy, zx = np.nonzero(image == 0)
+        yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]]
+        d2 = np.min((yy[..., None] - zy) ** 2 + (xx[..., None] - zx) ** 2, axis=-1)
+        assert one.tobytes() == np.sqrt(d2.astype(np.float64)).astype(np.float32).tobytes()  # correctly rounded
+
+
+def _blobs(seed: int, shape: tuple[int, int], count: int, full: bool) -> np.ndarray:
+    """A foam mask of ``count`` random disks and rectangles (holes in all foam if ``full``)."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    mask = np.full(shape, 1 if full else 0, np.uint8)
+    for _ in range(count):
+        c = (int(rng.integers(-10, w + 10)), int(rng.integers(-10, h + 10)))
+        if rng.random() < 0.5:
+            cv2.circle(mask, c, int(rng.integers(2, 60)), int(not full), -1)
+        else:
+            cv2.rectangle(mask, c, (c[0] + int(rng.integers(1, 90)), c[1] + int(rng.integers(1, 90))), int(not full), -1)
+    return mask.astype(bool)

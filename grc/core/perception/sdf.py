@@ -142,6 +142,37 @@ def _pixel_jacobian(h: np.ndarray, points: np.ndarray) -> np.ndarray:
     return jac
 
 
+def distance_transform(image: np.ndarray, code: int) -> np.ndarray:
+    """``cv2.distanceTransform(image, cv2.DIST_L2, code)`` in float32 pixels, by OpenCV's
+    own code, never Intel IPP's.
+
+    OpenCV's x86 wheels route the exact transform (``DIST_MASK_PRECISE``) to IPP, whose
+    distances are not correctly rounded and change in their last bit with the image's
+    size, a pixel's place in it and the number of OpenCV threads (the machine's cores):
+    the same scene gave other logs on one thread than on two. OpenCV's own exact
+    transform squares integer distances and rounds their square roots correctly, so a
+    pixel's distance depends on the distance only, and sooner here (0.21 ms against
+    0.24 ms for 170 x 170 px). The flag is per thread; it is set back after the call.
+
+    Parameters
+    ----------
+    image : ndarray, shape (h, w), uint8
+        Distances are from each non-zero pixel to the nearest zero pixel.
+    code : int
+        ``cv2.DIST_MASK_3``, ``cv2.DIST_MASK_5`` or ``cv2.DIST_MASK_PRECISE``.
+
+    Returns
+    -------
+    ndarray, shape (h, w), float32
+    """
+    ipp = cv2.ipp.useIPP()
+    cv2.ipp.setUseIPP(False)
+    try:
+        return cv2.distanceTransform(image, cv2.DIST_L2, code, dstType=cv2.CV_32F)
+    finally:
+        cv2.ipp.setUseIPP(ipp)
+
+
 def signed_distance(
     mask: np.ndarray,
     calibration: Calibration,
@@ -190,9 +221,9 @@ def _signed_distance(mask, calibration, window, limit, sdf_mask, px_per_m, insid
     u0, v0, u1, v1 = window
     m = mask.view(np.uint8)[v0:v1, u0:u1]
     code = _DIST_MASKS[sdf_mask]
-    values = cv2.distanceTransform(cv2.compare(m, 0, cv2.CMP_EQ), cv2.DIST_L2, code, dstType=cv2.CV_32F)
+    values = distance_transform(cv2.compare(m, 0, cv2.CMP_EQ), code)
     if inside_needed:
-        values -= cv2.distanceTransform(m, cv2.DIST_L2, code, dstType=cv2.CV_32F)
+        values -= distance_transform(m, code)
     scale = 1.0 / px_per_m
     if limit is None:
         limit = float(np.hypot(u1 - u0, v1 - v0)) * scale
