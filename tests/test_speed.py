@@ -274,3 +274,45 @@ def _blobs(seed: int, shape: tuple[int, int], count: int, full: bool) -> np.ndar
         else:
             cv2.rectangle(mask, c, (c[0] + int(rng.integers(1, 90)), c[1] + int(rng.integers(1, 90))), int(not full), -1)
     return mask.astype(bool)
+
+
+@hsettings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    shape=st.tuples(st.integers(20, 260), st.integers(20, 260)),
+    count=st.integers(0, 8),
+    full=st.booleans(),
+    pose=st.tuples(st.floats(-0.03, 0.29), st.floats(-0.03, 0.29), st.floats(-4.0, 4.0)),
+    influence=st.sampled_from([0.001, 0.004, 0.01, 0.03]),
+    margin=st.sampled_from([0.0, 0.005, 0.03]),
+    sdf_mask=st.sampled_from([3, 5, "precise"]),
+    px_per_mm=st.sampled_from([0.7, 1.0, 2.0]),
+)
+def test_the_gradient_of_its_cropped_transforms_is_that_of_the_whole_window(
+        seed, shape, count, full, pose, influence, margin, sdf_mask, px_per_mm):
+    """Bit for bit: the gradient's distance transforms on the boxes that can push
+    (``_gradient_field``) give the gradient the transforms of its whole window give, at
+    every pose (off the image too), influence, margin and mask, on foam or holes in it."""
+    from grc.core.frame import Calibration
+    from grc.core.perception import PerceptionSettings, footprint_samples, gradient
+    from grc.core.perception.sdf import _signed_distance
+
+    mask = _blobs(seed, shape, count, full)
+    px_per_m = px_per_mm * 1000.0
+    calibration = Calibration.scaled(px_per_m, (shape[1] / px_per_m, shape[0] / px_per_m))
+    settings = PerceptionSettings(influence=influence, sdf_margin=margin, sdf_mask=sdf_mask)
+    points = footprint_samples(np.array([[-0.02, -0.01], [0.025, -0.01], [0.025, 0.03], [-0.02, 0.01]]), settings)
+
+    def whole_window(mask, calibration, px, window, limit, settings, px_per_m):
+        return _signed_distance(mask, calibration, window, limit, settings.sdf_mask, px_per_m, True)
+
+    got = gradient.gradient_from_mask(mask, calibration, points, pose, settings, (1.0, 1.0, 0.05))
+    cropped = gradient._gradient_field
+    gradient._gradient_field = whole_window
+    try:
+        want = gradient.gradient_from_mask(mask, calibration, points, pose, settings, (1.0, 1.0, 0.05))
+    finally:
+        gradient._gradient_field = cropped
+    assert got.vector.tobytes() == want.vector.tobytes()
+    assert (got.active, got.points, got.max_depth, got.residual) == (want.active, want.points, want.max_depth,
+                                                                     want.residual)

@@ -57,7 +57,12 @@ Defaults, and why
   it is within 0.5 px everywhere; the 5x5 chamfer mask is off by up to 0.8 px within
   20 px of the boundary and the 3x3 by up to 1.4 px (``bench/bench_perception.py``).
   The gradient needs the SDF only near the footprint, so it is computed on a window
-  around it, which makes the precise transform cheaper than a full-frame 3x3 one.
+  around it, which makes the precise transform cheaper than a full-frame 3x3 one; its
+  outside distances only within ``influence`` + 5 px of the footprint, its inside ones
+  only around the points that read foam (``gradient._gradient_field``: the same
+  gradient, bit for bit). The transform is OpenCV's own, never Intel IPP's, whose
+  distances change in their last bit with the window and the thread count
+  (``sdf.distance_transform``).
 
 Modules: ``settings`` (the ``perception:`` section), ``calibration`` (homography,
 markers), ``segmentation``, ``area`` (reference area, noise floor), ``sdf`` (signed

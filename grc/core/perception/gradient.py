@@ -5,12 +5,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from grc.core.frame import Calibration
 from grc.core.geometry import footprint_jacobian, sample_polygon, transform_points
-from grc.core.perception.sdf import _project, _signed_distance
-from grc.core.perception.settings import PerceptionSettings
+from grc.core.perception.sdf import Field, _project, distance_transform, finish_field
+from grc.core.perception.settings import _DIST_MASKS, PerceptionSettings
 
 _MIN_GRADIENT = 0.1  # |grad s| below this (per metre / per metre) has no usable direction
 
@@ -65,15 +66,76 @@ def footprint_samples(footprint, settings: PerceptionSettings) -> np.ndarray:
     return sample_polygon(footprint, settings.sample_spacing)
 
 
-def _touches_foam(mask: np.ndarray, px: np.ndarray) -> bool:
-    """Whether sampling at pixel positions ``px`` (bilinear, one pixel either side)
-    reads any foam pixel: if not, the foam's depths need not be computed."""
+def _reads_foam(mask: np.ndarray, px: np.ndarray) -> np.ndarray:
+    """Per point ``(n,)``: whether sampling at pixel position ``px`` (bilinear, one pixel
+    either side: the 4 x 4 pixels from ``floor(px) - 1``, clamped to the image) reads a
+    foam pixel. Only those points need the foam's depths."""
     h, w = mask.shape
     base = np.floor(px).astype(np.intp)
     steps = np.arange(-1, 3)
     cols = np.clip(base[:, 0, None] + steps, 0, w - 1)  # (n, 4)
     rows = np.clip(base[:, 1, None] + steps, 0, h - 1)
-    return bool(np.take(mask.reshape(-1), (rows * w)[:, :, None] + cols[:, None, :]).any())  # 3x the 2-d index
+    flat = (rows * w)[:, :, None] + cols[:, None, :]  # (n, 4, 4): 1-d takes, 3x the 2-d index
+    return np.take(mask.reshape(-1), flat.reshape(len(px), 16)).any(axis=1)
+
+
+def _pads(settings: PerceptionSettings, px_per_m: float) -> tuple[int, int]:
+    """Pixels the outside and the inside distance transforms reach beyond the points that
+    need them (``_gradient_field``).
+
+    A point is pushed only where ``s < influence``; its 4 x 4 pixels then lie within
+    ``influence + 0.5 + 3 sqrt(2)`` px of foam (the triangle inequality from a corner
+    that reads below ``influence``), so outside distances are needed exactly only up to
+    ``influence + 5`` px; inside ones up to the clip, ``influence + sdf_margin``. The
+    chamfer masks may find the nearest pixel up to 5 % further than they read (their
+    axial step is 0.955 px); the factor 1.1 and 3 px cover that and the 4 x 4 reach.
+    """
+    out = int(np.ceil(1.1 * (settings.influence * px_per_m + 5.0))) + 3
+    inside = int(np.ceil(1.1 * (settings.influence + settings.sdf_margin) * px_per_m)) + 3
+    return out, inside
+
+
+def _box(px: np.ndarray, pad: int, within: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    """Pixel box ``(u0, v0, u1, v1)`` of positions ``px`` grown by ``pad``, inside ``within``."""
+    return (max(int(np.floor(px[:, 0].min())) - pad, within[0]), max(int(np.floor(px[:, 1].min())) - pad, within[1]),
+            min(int(np.ceil(px[:, 0].max())) + pad + 1, within[2]), min(int(np.ceil(px[:, 1].max())) + pad + 1, within[3]))
+
+
+def _gradient_field(mask: np.ndarray, calibration: Calibration, px: np.ndarray, window: tuple[int, int, int, int],
+                    limit: float, settings: PerceptionSettings, px_per_m: float) -> Field:
+    """The signed distance field the gradient samples at pixel positions ``px``: over
+    ``window`` (the points' box grown by the clip ``limit``), equal at every pixel a
+    pushed point reads to the one ``signed_distance`` computes on all of ``window``, so
+    the gradient is the same bit for bit, for half the transforms' work.
+
+    Dropping pixels from a distance transform's domain never shortens a distance, and
+    leaves one whose nearest pixel stays in as it was (``distance_transform`` rounds a
+    distance by the distance only). So the outside transform runs on the points' box
+    grown by the outside pad (a point it reads differently reads ``>= influence`` either
+    way, and pushes nothing), the inside one on the box of the points that read foam at
+    all, grown by the inside pad (``_pads``), and not at all if none does. What no point
+    reads: the window outside the outside box holds ``limit``, foam outside the inside
+    box +0.5 px. Laid into the whole window, the field is sampled from the window's
+    origin, so the sample positions round as they did.
+    """
+    pad_out, pad_in = _pads(settings, px_per_m)
+    u0, v0, u1, v1 = _box(px, pad_out, window)
+    whole = np.full((window[3] - window[1], window[2] - window[0]), np.float32(limit), dtype=np.float32)
+    if u1 <= u0 or v1 <= v0:  # every point beyond the window: none is valid
+        return Field(values=whole, origin=(int(window[0]), int(window[1])), limit=float(limit), calibration=calibration)
+    code = _DIST_MASKS[settings.sdf_mask]
+    m = mask.view(np.uint8)
+    values = distance_transform(cv2.compare(m[v0:v1, u0:u1], 0, cv2.CMP_EQ), code)
+    reads = _reads_foam(mask, px)
+    if reads.any():
+        a0, b0, a1, b1 = _box(px[reads], pad_in, window)
+        c0, d0, c1, d1 = max(a0, u0), max(b0, v0), min(a1, u1), min(b1, v1)
+        if c1 > c0 and d1 > d0:
+            inside = distance_transform(m[b0:b1, a0:a1], code)
+            values[d0 - v0 : d1 - v0, c0 - u0 : c1 - u0] -= inside[d0 - b0 : d1 - b0, c0 - a0 : c1 - a0]
+    part = finish_field(values, m[v0:v1, u0:u1], (u0, v0), limit, px_per_m, calibration)
+    whole[v0 - window[1] : v1 - window[1], u0 - window[0] : u1 - window[0]] = part.values
+    return Field(values=whole, origin=(int(window[0]), int(window[1])), limit=part.limit, calibration=calibration)
 
 
 def _solve(a: np.ndarray, b: np.ndarray, settings: PerceptionSettings, n_active: int) -> np.ndarray:
@@ -105,7 +167,7 @@ def gradient_from_mask(
     footprint Jacobian ``J_i = dp_i/d(x, y, theta)``, in the metric space
     ``z = (x, y, L theta)``: pseudo-inverse (least-squares displacement resolving the
     pushes, minimum metric norm) or transpose (generalized force, scaled by its best
-    step). The SDF is computed on a window around the footprint only.
+    step). The SDF is computed on a window around the footprint only (``_gradient_field``).
 
     Parameters
     ----------
@@ -141,9 +203,7 @@ def gradient_from_mask(
     v1 = min(int(np.ceil(px[:, 1].max())) + pad + 1, hgt)
     if u1 - u0 < 2 or v1 - v0 < 2:
         return Gradient(np.zeros(3), pose, 0, 0, 0.0, 0.0)
-    sdf = _signed_distance(
-        mask, calibration, (u0, v0, u1, v1), reach, settings.sdf_mask, px_per_m, _touches_foam(mask, px)
-    )
+    sdf = _gradient_field(mask, calibration, px, (u0, v0, u1, v1), reach, settings, px_per_m)
     s, grad, valid = sdf._sample(world, px)
     n_valid = int(np.count_nonzero(valid))
     depth = float(max(0.0, -s[valid].min())) if n_valid else 0.0

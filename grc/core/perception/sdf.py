@@ -224,12 +224,38 @@ def _signed_distance(mask, calibration, window, limit, sdf_mask, px_per_m, insid
     values = distance_transform(cv2.compare(m, 0, cv2.CMP_EQ), code)
     if inside_needed:
         values -= distance_transform(m, code)
-    scale = 1.0 / px_per_m
     if limit is None:
-        limit = float(np.hypot(u1 - u0, v1 - v0)) * scale
+        limit = float(np.hypot(u1 - u0, v1 - v0)) * (1.0 / px_per_m)
+    return finish_field(values, m, (u0, v0), limit, px_per_m, calibration)
+
+
+def finish_field(values: np.ndarray, m: np.ndarray, origin: tuple[int, int], limit: float, px_per_m: float,
+                 calibration: Calibration) -> Field:
+    """The ``Field`` of outside-minus-inside distances.
+
+    Parameters
+    ----------
+    values : ndarray, shape (h, w), float32
+        Pixels to the nearest foam pixel minus pixels to the nearest non-foam pixel
+        (``distance_transform``); changed in place.
+    m : ndarray, shape (h, w), uint8
+        The foam mask they are of.
+    origin : tuple of int
+        The image pixel ``(u0, v0)`` of ``values[0, 0]``.
+    limit : float
+        Metres at which ``|s|`` is clipped.
+    px_per_m : float
+        Pixels per metre.
+    calibration : Calibration
+
+    Returns
+    -------
+    Field
+    """
+    scale = 1.0 / px_per_m
     # Half a pixel toward zero: outside pixels read >= 1 px, foam pixels <= -1 px.
     values -= np.float32(0.5)
     cv2.add(values, 1.0, dst=values, mask=m)
     values *= np.float32(scale)
     np.clip(values, -limit, limit, out=values)
-    return Field(values=values, origin=(int(u0), int(v0)), limit=float(limit), calibration=calibration)
+    return Field(values=values, origin=(int(origin[0]), int(origin[1])), limit=float(limit), calibration=calibration)
