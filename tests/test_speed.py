@@ -207,7 +207,7 @@ def test_flat_bilinear_is_the_two_dimensional_one(h, w, seed, n):
 @hsettings(max_examples=80, deadline=None)
 @given(st.integers(1, 30), st.integers(1, 30), st.integers(0, 2**32 - 1), st.floats(0.0, 1.0))
 def test_foam_read_test_is_the_two_dimensional_one(h, w, seed, density):
-    from grc.core.perception.gradient import _touches_foam
+    from grc.core.perception.gradient import _reads_foam
 
     rng = np.random.default_rng(seed)
     mask = rng.random((h, w)) < density * 0.05
@@ -216,7 +216,7 @@ def test_foam_read_test_is_the_two_dimensional_one(h, w, seed, density):
     steps = np.arange(-1, 3)
     cols = np.clip(base[:, 0, None] + steps, 0, w - 1)
     rows = np.clip(base[:, 1, None] + steps, 0, h - 1)
-    assert _touches_foam(mask, px) == bool(mask[rows[:, :, None], cols[:, None, :]].any())
+    np.testing.assert_array_equal(_reads_foam(mask, px), mask[rows[:, :, None], cols[:, None, :]].any(axis=(1, 2)))
 
 
 @given(arrays(np.float64, st.tuples(st.integers(1, 4), st.integers(1, 50)), elements=st.integers(0, 6).map(float)))
