@@ -38,6 +38,9 @@ from grc.core.geometry import nearest_on_boundary, points_in_polygon, transform_
 
 SPACE_DAMPING = 1e-6  # velocity fraction kept after one second of free motion
 _ROBOT, _CONTACT = 1, 2  # collision categories: particles collide with the robot only
+# An exploding body stays fast (the space damping keeps ~90 % of a speed per 8 ms step)
+# and a NaN stays NaN, so the guard looking every 4th step catches it at most 3 steps late.
+GUARD_EVERY = 4
 
 
 class PymunkFoam:
@@ -150,10 +153,15 @@ class PymunkFoam:
         angle0 = body.angle
         travel = max(float(np.linalg.norm(velocity)), abs(spin) * self.reach) * self.dt  # mm per step
         every = max(1, int(0.5 * self.spacing / max(travel, 1e-9)))
+        # A kinematic body keeps its velocity (no forces, no damping act on it), so it is
+        # set once per move.
+        body.velocity = (float(velocity[0]), float(velocity[1]))
+        body.angular_velocity = spin
         for k in range(steps):
-            body.velocity = (float(velocity[0]), float(velocity[1]))
-            body.angular_velocity = spin
-            self._step()
+            # The explosion guard reads every body's velocity, a third of a step's cost:
+            # while driving it looks every GUARD_EVERY steps and at the last one, and
+            # every settle step looks anyway (it needs the speed to stop).
+            self._step(guard=(k + 1) % GUARD_EVERY == 0 or k + 1 == steps)
             if s.reseat and (k + 1) % every == 0 and k + 1 < steps:
                 self._reseat()
         body.velocity = (0.0, 0.0)
@@ -170,9 +178,12 @@ class PymunkFoam:
         self._check()
         return (steps + settle) * self.dt
 
-    def _step(self) -> float:
-        """One physics step; returns the fastest body's speed, mm/s (explosion guard)."""
+    def _step(self, guard: bool = True) -> float:
+        """One physics step; returns the fastest body's speed, mm/s (explosion guard), or
+        0 unread when ``guard`` is false."""
         self.space.step(self.dt)
+        if not guard:
+            return 0.0
         buf = self.buffer
         buf.clear()
         pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.VELOCITY, buf)
@@ -203,36 +214,16 @@ class PymunkFoam:
         elsewhere: ahead of a face that moves along a wall it penetrates (ploughing).
         One further than half a spacing from that place is put there, at rest. A
         particle whose centre the robot swallowed (pulled in round a corner by the
-        lattice) is pushed out to the nearest surface point.
+        lattice) is pushed out to the nearest surface point. The geometry is one compiled
+        pass (``reseat_moves``): it runs every half spacing of travel, ~400 times a path.
         """
-        foam, r = self.foam, self.radius
         body = transform_points(self.pose(), self.body)
-        lo, hi = body.min(axis=0) - r, body.max(axis=0) + r
-        pos = self.positions()
-        moves: list[tuple[int, np.ndarray]] = []
-        cand = np.flatnonzero(np.all((foam.rest >= lo) & (foam.rest <= hi), axis=1))
-        if len(cand):
-            rest = foam.rest[cand]
-            dist, near = nearest_on_boundary(rest, body)
-            inside = points_in_polygon(rest, body)
-            covered = (inside | (dist < r)) & (dist > 1e-9)
-            cand, rest, dist, near, inside = cand[covered], rest[covered], dist[covered], near[covered], inside[covered]
-            outward = np.where(inside[:, None], near - rest, rest - near) / dist[:, None] if len(cand) else rest
-            target = near + r * outward
-            astray = np.linalg.norm(pos[cand] - target, axis=1) > 0.5 * self.spacing
-            moves += list(zip(cand[astray], target[astray]))
-        now = np.flatnonzero(np.all((pos >= lo) & (pos <= hi), axis=1))
-        if len(now):
-            swallowed = now[points_in_polygon(pos[now], body)]
-            if len(swallowed):
-                d, q = nearest_on_boundary(pos[swallowed], body)
-                out = (q - pos[swallowed]) / np.maximum(d, 1e-9)[:, None]
-                moves += list(zip(swallowed, q + r * out))
-        for i, p in moves:
+        which, where = _reseat_kernel()(self.foam.rest, self.positions(), body, self.radius, 0.5 * self.spacing)
+        for i, p in zip(which.tolist(), where.tolist()):
             b = self.bodies[i]
-            b.position = (float(p[0]), float(p[1]))
+            b.position = (p[0], p[1])
             b.velocity = (0.0, 0.0)
-        return len(moves)
+        return len(which)
 
     # ---------------------------------------------------------------- guards
 
@@ -279,3 +270,99 @@ class PymunkFoam:
         touching = (dist < reach) | points_in_polygon(pos[near], body)
         return set(self.foam.block[near[touching]].tolist())
 
+
+
+# ---------------------------------------------------------------------- the glue's geometry
+
+_RESEAT = None
+
+
+def _reseat_kernel():
+    """``reseat_moves`` compiled on first use (numba, cached on disk like the planner's)."""
+    global _RESEAT
+    if _RESEAT is None:
+        from numba import njit
+
+        _RESEAT = njit(cache=True, nogil=True)(reseat_moves)
+    return _RESEAT
+
+
+def reseat_moves(rest: np.ndarray, pos: np.ndarray, body: np.ndarray, radius: float,
+                 tolerance: float) -> tuple[np.ndarray, np.ndarray]:
+    """The glue's moves: which particles go where (``PymunkFoam._reseat``), in order.
+
+    Parameters
+    ----------
+    rest, pos : ndarray, shape (n, 2)
+        Particles' rest and current positions, mm.
+    body : ndarray, shape (k, 2)
+        The robot's outline in the world, mm.
+    radius : float
+        Contact radius, mm: a particle sits this far outside the surface.
+    tolerance : float
+        A covered particle nearer than this (mm) to its place is left alone.
+
+    Returns
+    -------
+    which : ndarray of int, shape (m,)
+        Particle indices; a later entry for the same particle wins.
+    where : ndarray, shape (m, 2)
+        Their new positions, mm.
+    """
+
+    # Inner functions: numba inlines them, and the module keeps one plain-Python copy.
+    def _nearest(px: float, py: float, poly: np.ndarray) -> tuple[float, float, float]:
+        """Distance from ``(px, py)`` to the closed polygon's boundary and the nearest point:
+        the same arithmetic, in the same order, as ``grc.core.geometry.nearest_on_boundary``
+        (first edge wins a tie), so compiled and numpy agree to the bit."""
+        best, bx, by = np.inf, 0.0, 0.0
+        k = len(poly)
+        for j in range(k):
+            ax, ay = poly[j, 0], poly[j, 1]
+            ex, ey = poly[(j + 1) % k, 0] - ax, poly[(j + 1) % k, 1] - ay
+            t = ((px - ax) * ex + (py - ay) * ey) / (ex * ex + ey * ey)
+            t = min(max(t, 0.0), 1.0)
+            nx, ny = ax + t * ex, ay + t * ey
+            d = np.sqrt((px - nx) ** 2 + (py - ny) ** 2)
+            if d < best:
+                best, bx, by = d, nx, ny
+        return best, bx, by
+
+    def _inside(px: float, py: float, poly: np.ndarray) -> bool:
+        """Even-odd crossing test, the arithmetic of ``grc.core.geometry.points_in_polygon``."""
+        k, odd = len(poly), False
+        for j in range(k):
+            x0, y0 = poly[j, 0], poly[j, 1]
+            x1, y1 = poly[(j + 1) % k, 0], poly[(j + 1) % k, 1]
+            if (y0 <= py) != (y1 <= py) and px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
+                odd = not odd
+        return odd
+
+    lox, loy = body[:, 0].min() - radius, body[:, 1].min() - radius
+    hix, hiy = body[:, 0].max() + radius, body[:, 1].max() + radius
+    n = len(rest)
+    which = np.empty(2 * n, dtype=np.int64)
+    where = np.empty((2 * n, 2))
+    m = 0
+    for i in range(n):  # covered rest positions: the particle belongs on the surface
+        rx, ry = rest[i, 0], rest[i, 1]
+        if not (lox <= rx <= hix and loy <= ry <= hiy):
+            continue
+        d, qx, qy = _nearest(rx, ry, body)
+        inside = _inside(rx, ry, body)
+        if not ((inside or d < radius) and d > 1e-9):
+            continue
+        ox, oy = ((qx - rx) / d, (qy - ry) / d) if inside else ((rx - qx) / d, (ry - qy) / d)
+        tx, ty = qx + radius * ox, qy + radius * oy
+        if np.sqrt((pos[i, 0] - tx) ** 2 + (pos[i, 1] - ty) ** 2) > tolerance:
+            which[m], where[m, 0], where[m, 1] = i, tx, ty
+            m += 1
+    for i in range(n):  # swallowed centres: pushed out to the nearest surface point
+        px, py = pos[i, 0], pos[i, 1]
+        if not (lox <= px <= hix and loy <= py <= hiy) or not _inside(px, py, body):
+            continue
+        d, qx, qy = _nearest(px, py, body)
+        d = max(d, 1e-9)
+        which[m], where[m, 0], where[m, 1] = i, qx + radius * ((qx - px) / d), qy + radius * ((qy - py) / d)
+        m += 1
+    return which[:m], where[:m]
