@@ -71,28 +71,36 @@ class PymunkFoam:
             space.sleep_time_threshold = s.sleep_time
             space.idle_speed_threshold = s.settle_speed * MM_PER_M
         area = self.spacing**2
-        bodies = []
-        for p in foam.rest:
-            body = pymunk.Body(MASS_PER_MM2 * area, math.inf)  # particles never spin
-            body.position = (float(p[0]), float(p[1]))
+        mass = MASS_PER_MM2 * area
+        particle_filter = pymunk.ShapeFilter(categories=_CONTACT, mask=_ROBOT)
+        bodies, parts = [], []  # one space.add at the end, in the order the loop made them
+        for x, y in foam.rest.tolist():
+            body = pymunk.Body(mass, math.inf)  # particles never spin
+            body.position = (x, y)
             shape = pymunk.Circle(body, self.radius)
-            shape.filter = pymunk.ShapeFilter(categories=_CONTACT, mask=_ROBOT)
+            shape.filter = particle_filter
             shape.friction = s.friction
             shape.elasticity = 0.0
-            space.add(body, shape)
+            parts += (body, shape)
             bodies.append(body)
-        k_anchor = ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]
-        c_anchor = ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]
-        for i, body in enumerate(bodies):
-            rest = (float(foam.rest[i, 0]), float(foam.rest[i, 1]))
-            anchor = pymunk.DampedSpring(body, space.static_body, (0, 0), rest, 0.0, float(k_anchor[i]), float(c_anchor[i]))
-            space.add(anchor)
+        k_anchor = (ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
+        c_anchor = (ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
+        static = space.static_body
+        parts += [pymunk.DampedSpring(body, static, (0, 0), rest, 0.0, k, c)
+                  for body, rest, k, c in zip(bodies, map(tuple, foam.rest.tolist()), k_anchor, c_anchor)]
         for pairs, k in ((foam.structural, K_STRUCTURAL), (foam.shear, K_SHEAR)):
-            for i, j in pairs:
-                b = foam.block[i]
-                length = float(np.linalg.norm(foam.rest[i] - foam.rest[j]))
-                space.add(pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length,
-                                              k * foam.stiffness[b], SPRING_DAMPING * foam.damping[b]))
+            if not len(pairs):
+                continue
+            pairs = np.asarray(pairs)
+            # One norm per pair, as before: the vectorised norm rounds differently (the 1-D
+            # norm is a BLAS dot), and rest lengths an ulp off would change every log.
+            lengths = [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
+            owner = foam.block[pairs[:, 0]]
+            stiffness = (k * foam.stiffness[owner]).tolist()
+            damping = (SPRING_DAMPING * foam.damping[owner]).tolist()
+            parts += [pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length, ks, cs)
+                      for (i, j), length, ks, cs in zip(pairs.tolist(), lengths, stiffness, damping)]
+        space.add(*parts)
         robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         robot.position = (float(start[0]), float(start[1]))
         robot.angle = float(start[2])
