@@ -9,6 +9,7 @@ version's logs can be read. Prints the mean seconds per execution for each part,
 the ratio of the totals. Timings are reported, never asserted.
 
     python bench/bench_execution.py --grc /tmp/old/bin/grc --grc grc --runs 3 --controller grc-one-step
+    python bench/bench_execution.py --grc grc --runs 3 --set backend.sim.model=xpbd
 """
 
 from __future__ import annotations
@@ -37,10 +38,11 @@ def timings(logdir: Path) -> list[dict[str, float]]:
     return out
 
 
-def run_once(grc: str, scenario: str, controller: str, runs: int, out: Path) -> float:
+def run_once(grc: str, scenario: str, controller: str, runs: int, out: Path, overrides: list[str]) -> float:
     start = time.perf_counter()
+    sets = [arg for kv in overrides for arg in ("--set", kv)]
     subprocess.run([grc, "run", scenario, "--runs", str(runs), "--controller", controller, "--workers", "1",
-                    "--out", str(out), "--quiet"], check=True, capture_output=True)
+                    "--out", str(out), "--quiet", *sets], check=True, capture_output=True)
     return time.perf_counter() - start
 
 
@@ -51,13 +53,15 @@ def main() -> None:
     ap.add_argument("--controller", default="grc-one-step")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=2, help="alternations between the versions")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a scenario override for every version (needs a grc with --set)")
     args = ap.parse_args()
     results: dict[str, list[dict[str, float]]] = {g: [] for g in args.grc}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for i, grc in enumerate(args.grc):
                 out = Path(tmp) / f"v{i}-r{r}"
-                run_once(grc, args.scenario, args.controller, args.runs, out)
+                run_once(grc, args.scenario, args.controller, args.runs, out, args.set)
                 results[grc] += timings(out)
     totals = {}
     print(f"{args.scenario} / {args.controller}: seconds per execution (mean of {args.runs} x {args.rounds})")
