@@ -142,12 +142,13 @@ class PymunkFoam:
         if self.ids is None or self.ids[0] != ids:  # the order changes when blocks sleep or wake
             order = memoryview(buf.int_buf()).cast("P").tolist()
             rows = np.array([self.index.get(i, -1) for i in order], dtype=np.int64)
-            self.ids = (ids, rows)
-        rows = self.ids[1]
-        out = np.empty_like(self.foam.rest)
-        mine = rows >= 0
-        out[rows[mine]] = xy[mine]
-        return out
+            mine = np.flatnonzero(rows >= 0)
+            if len(mine) != len(self.bodies):
+                raise BackendError(f"the space holds {len(mine)} of the {len(self.bodies)} foam particles")
+            take = np.empty(len(self.bodies), dtype=np.int64)
+            take[rows[mine]] = mine  # lattice index -> row of the batch buffer
+            self.ids = (ids, take)
+        return xy[self.ids[1]]
 
     # ---------------------------------------------------------------- motion
 
