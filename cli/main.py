@@ -9,12 +9,13 @@ need them, so ``grc --help`` answers fast.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
 import click
 
-from grc.core.errors import GrcError
+from grc.core.errors import GrcError, UsageError
 
 
 class GrcGroup(click.Group):
@@ -153,10 +154,15 @@ def scenarios_schema() -> None:
 @click.option("--pareto", metavar="START:STOP:COUNT", help="Sweep the Pareto weight w, e.g. 0:1:21.")
 @click.option("-w", "weight", type=click.FloatRange(0, 1), help="Pareto weight (default: the scenario's).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", callback=parse_sets, help=SET_HELP)
+@click.option("--force", is_flag=True, help="Replace --out / --png if they exist.")
 def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None,
-         sets: dict) -> None:
+         sets: dict, force: bool) -> None:
     """Plan SCENARIO on its model with lattice A* and print a summary."""
     from grc import plan as plans
+
+    for path, flag in ((out, "--out"), (png, "--png")):
+        if path is not None and not force and os.path.lexists(path):
+            raise UsageError(f"{path}: exists; not overwritten (pass --force to replace it, or {flag} elsewhere)")
 
     ws = None
     if pareto is not None:

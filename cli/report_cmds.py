@@ -27,7 +27,9 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
               help="Output folder (default: LOGDIR/report).")
 @click.option("--format", "formats", default="png", show_default=True, callback=_formats, metavar="FMT[,FMT]",
               help="Figure formats: a comma list of png, svg, pdf.")
-def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> None:
+@click.option("--force", is_flag=True, help="Replace the files of a report already in --out (the default "
+              "LOGDIR/report is always regenerated).")
+def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...], force: bool) -> None:
     """Write the paper's figures and a summary table for the logs in LOGDIR.
 
     LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper)
@@ -40,15 +42,18 @@ def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> N
     """
     from grc import report as grc_report
     from grc.report import sweep as grc_sweep
+    from grc.report.staging import refuse_existing
 
+    if out is not None and not force:
+        refuse_existing(out)  # before reading any log: an existing report is quick to say
     if grc_sweep.is_sweep(logdir):
-        swept = grc_sweep.write_sweep_report(logdir, out, formats)
+        swept = grc_sweep.write_sweep_report(logdir, out, formats, force=force)
         click.echo(grc_sweep.terminal_sweep(swept.table, grc_sweep.read_sweep(logdir).keys))
         click.echo(f"sweep report: {len(swept.files)} files -> {swept.index}", err=True)
         _warn_exit(swept.warnings)
         return
     exp = grc_report.load(logdir)
-    result = grc_report.write_report(exp, out, formats)
+    result = grc_report.write_report(exp, out, formats, force=force)
     for note in result.notes:
         if note not in result.warnings:
             click.echo(f"note: {note}", err=True)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Sequence
 
@@ -17,6 +18,19 @@ def _pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _save(plt, fig, path: Path) -> Path:
+    """Save ``fig`` at ``path`` whole or not at all (a temporary file, then rename), and close it."""
+    tmp = path.with_name(f".{path.name}.writing")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def draw_world(ax, world, *, face="#f4a261", edge="#b5651d", alpha=0.8, label=None) -> None:
@@ -58,10 +72,7 @@ def plan_figure(scenario, plan, path: Path) -> Path:
         draw_robot(ax, scenario.robot.footprint, pose, edgecolor="#0072B2", lw=0.6, alpha=0.6)
     ax.set_title(f"{scenario.name}: {len(plan.states)} states, planned cost {plan.cost:.0f} mm²", fontsize=9)
     ax.legend(loc="lower left", fontsize=7)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, Path(path))
 
 
 def pareto_figure(scenario, front: Sequence, path: Path) -> Path:
@@ -74,7 +85,4 @@ def pareto_figure(scenario, front: Sequence, path: Path) -> Path:
     ax.set_xlabel("path length (cells)")
     ax.set_ylabel("planned cost (mm²)")
     ax.set_title(f"{scenario.name}: Pareto front of the lattice planner", fontsize=9)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, Path(path))

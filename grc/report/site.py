@@ -17,6 +17,7 @@ from grc.report.figures import (corrections_figure, cumulative_cost_figure, incr
                                 passages_figure, save_figure)
 from grc.report import stats
 from grc.report.metrics import DEFINITIONS, all_passages, run_metrics
+from grc.report.staging import refuse_existing, staged_folder
 from grc.report.tables import claims_display, display_table, interval_display, markdown_table, summary_table
 
 if TYPE_CHECKING:
@@ -79,7 +80,7 @@ def parse_formats(text: str) -> tuple[str, ...]:
 
 
 def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.PathLike[str] | None = None,
-                 formats: Sequence[str] = ("png",)) -> ReportResult:
+                 formats: Sequence[str] = ("png",), *, force: bool = False) -> ReportResult:
     """Read the logs under ``logdir`` and write the figures, the tables (``summary``,
     ``intervals``, ``claims``; each as ``.csv`` and ``.md``), ``report.md`` and
     ``index.html`` to ``out`` (default ``<logdir>/report``).
@@ -89,21 +90,28 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
     logdir : path or Experiment
         An experiment folder, or one already loaded.
     out : path, optional
-        Output folder, created if needed.
+        Output folder, created if needed. The report is written whole or not at all
+        (``grc.report.staging``).
     formats : sequence of {"png", "svg", "pdf"}
         Figure formats; ``index.html`` shows the first of png/svg and links the rest.
+    force : bool
+        Replace a report's files already in ``out``; without it they are refused. The
+        default ``<logdir>/report`` is grc's own and always regenerated.
 
     Raises
     ------
     ReportInputError
-        Nothing to report (then nothing is written).
+        Nothing to report, or ``out`` holds files it would overwrite (then nothing is written).
     """
     exp = logdir if isinstance(logdir, Experiment) else load(logdir)
     formats = tuple(formats) or ("png",)
     for fmt in formats:
         if fmt not in FORMATS:
             raise ReportInputError(f"unknown figure format {fmt!r}; use {', '.join(FORMATS)}")
+    replace = force or out is None or _same_path(out, exp.logdir / "report")
     out = Path(out) if out is not None else exp.logdir / "report"
+    if not replace:
+        refuse_existing(out)  # before drawing anything; the full check runs when the files are known
     notes = list(exp.notes)
     warnings = list(exp.warnings)
     table = summary_table(exp.steps, exp.runs, exp.plans, exp.order)
@@ -143,10 +151,19 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
         notes.append("no 'lateral' step field logged: oscillation computed from the reached poses, "
                      "the corrections figure shows the commanded offset (target)")
 
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ReportInputError(f"{out}: cannot create the report folder: {err.strerror or err}") from None
+    with staged_folder(out, replace=replace) as stage:
+        files, figure_files = _write_files(stage, exp, colors, scenario, frames, formats, table, claims,
+                                           intervals, notes)
+    return ReportResult(out, [out / f.name for f in files], table, notes, claims, intervals, warnings)
+
+
+def _same_path(a: str | os.PathLike[str], b: Path) -> bool:
+    return os.path.abspath(a) == os.path.abspath(b)
+
+
+def _write_files(out: Path, exp: Experiment, colors, scenario, frames, formats, table, claims, intervals,
+                 notes) -> tuple[list[Path], dict[str, list[Path]]]:
+    """Every file of the report into the (staging) folder ``out``."""
     files: list[Path] = []
     makers = {
         "fig3a_incremental_cost": lambda: incremental_cost_figure(exp, colors),
@@ -173,7 +190,7 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
     index = out / "index.html"
     index.write_text(_html(exp, sections, figure_files, colors, notes), encoding="utf-8")
     files += [md, index]
-    return ReportResult(out, files, table, notes, claims, intervals, warnings)
+    return files, figure_files
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,7 @@ from grc.report.experiment import experiment_dirs, load
 from grc.report.figures import save_figure
 from grc.report.metrics import _int_or_none, run_metrics
 from grc.report.site import STYLE, Section, html_table, write_tables
+from grc.report.staging import refuse_existing, staged_folder
 from grc.report.tables import terminal_rows
 
 if TYPE_CHECKING:
@@ -345,7 +346,7 @@ def heatmap_figure(table: "pd.DataFrame", keys: Sequence[str], colors: Mapping[s
 
 
 def write_sweep_report(root: str | os.PathLike[str], out: str | os.PathLike[str] | None = None,
-                       formats: Sequence[str] = ("png",)) -> SweepResult:
+                       formats: Sequence[str] = ("png",), *, force: bool = False) -> SweepResult:
     """Read a sweep folder and write ``sweep.csv``, ``sweep.md``, the figures and
     ``index.html`` to ``out`` (default ``<root>/report``).
 
@@ -354,15 +355,22 @@ def write_sweep_report(root: str | os.PathLike[str], out: str | os.PathLike[str]
     root : path
         The sweep folder (holding ``sweep.json``).
     out : path, optional
-        Output folder.
+        Output folder, written whole or not at all (``grc.report.staging``).
     formats : sequence of {"png", "svg", "pdf"}
+    force : bool
+        Replace a report's files already in ``out`` (the default ``<root>/report`` is
+        always regenerated).
 
     Raises
     ------
     ReportInputError
-        A bad ``sweep.json``, or no point readable (nothing written).
+        A bad ``sweep.json``, no point readable, or ``out`` holds files it would
+        overwrite (nothing written).
     """
     sweep = read_sweep(root)
+    replace = force or out is None or os.path.abspath(out) == os.path.abspath(sweep.root / "report")
+    if not replace and out is not None:
+        refuse_existing(out)
     warnings: list[str] = []
     table, colors = sweep_table(sweep, warnings)
     counts = table.groupby("point")["runs"].agg(["min", "max"])
@@ -371,10 +379,14 @@ def write_sweep_report(root: str | os.PathLike[str], out: str | os.PathLike[str]
         warnings.append(f"point {point}: controllers have unequal run counts "
                         f"({int(uneven.at[point, 'min'])} to {int(uneven.at[point, 'max'])})")
     out = Path(out) if out is not None else sweep.root / "report"
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise ReportInputError(f"{out}: cannot create the report folder: {err.strerror or err}") from None
+    with staged_folder(out, replace=replace) as stage:
+        files = _write_sweep_files(stage, sweep, table, colors, formats, warnings)
+    return SweepResult(out, [out / f.name for f in files], table, [], warnings)
+
+
+def _write_sweep_files(out: Path, sweep: Sweep, table: "pd.DataFrame", colors: Mapping[str, str],
+                       formats: Sequence[str], warnings: list[str]) -> list[Path]:
+    """Every file of the sweep report into the (staging) folder ``out``."""
     keys = list(sweep.keys)
     figures: list[tuple[str, str]] = []
     files: list[Path] = []
@@ -393,7 +405,7 @@ def write_sweep_report(root: str | os.PathLike[str], out: str | os.PathLike[str]
     index = out / "index.html"
     index.write_text(_html(sweep, section, figures, formats, warnings), encoding="utf-8")
     files.append(index)
-    return SweepResult(out, files, table, [], warnings)
+    return files
 
 
 def _html(sweep: Sweep, section: Section, figures: Sequence[tuple[str, str]], formats: Sequence[str],

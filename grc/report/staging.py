@@ -1,0 +1,94 @@
+"""Writing a report folder whole or not at all, and never over a user's files unasked.
+
+A report is written into a hidden temporary folder beside its target
+(``.<name>.XXXX.writing``); only when every file is written is it moved into place: renamed
+as a whole when the target does not exist yet, else file by file (``os.replace``, atomic
+per file), so a failure half-way (a figure that cannot be drawn, a full disk, Ctrl-C)
+leaves the target as it was. A target that already holds a file the report writes is
+refused (``ReportInputError``, exit 2) unless ``replace`` is given (``--force``, or the
+default ``<logdir>/report``, which grc owns and regenerates).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from grc.core.errors import ReportInputError
+
+MARKER = "index.html"  # every report writes it: its presence means "a report is there"
+
+
+def refuse_existing(out: str | os.PathLike[str], names: list[str] | None = None) -> None:
+    """Refuse (``ReportInputError``) when ``out`` already holds a file a report would write.
+
+    Parameters
+    ----------
+    out : path
+        The report folder asked for.
+    names : list of str, optional
+        The file names the report writes (default: ``index.html``, which every report
+        writes, so the check can run before anything is computed).
+    """
+    out = Path(out)
+    if os.path.lexists(out) and not out.is_dir():
+        raise ReportInputError(f"{out}: exists and is not a folder; not replaced (choose another --out)")
+    clash = [n for n in (names if names is not None else [MARKER]) if os.path.lexists(out / n)]
+    if clash:
+        raise ReportInputError(f"{out / clash[0]}: exists; not overwritten (pass --force to replace the report "
+                               "there, or --out elsewhere)")
+
+
+@contextmanager
+def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Path]:
+    """A temporary folder to write a report into, moved to ``out`` when the block succeeds.
+
+    Parameters
+    ----------
+    out : path
+        The report folder (created if needed, with its parents).
+    replace : bool
+        Replace files of the same name in ``out``; without it a clash is refused
+        (``ReportInputError``) and nothing is moved.
+
+    Yields
+    ------
+    Path
+        The temporary folder (beside ``out``, on the same filesystem); removed afterwards.
+    """
+    out = Path(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".writing", dir=out.parent))
+    except OSError as err:
+        raise ReportInputError(f"{out}: cannot create the report folder: {err.strerror or err}") from None
+    try:
+        yield stage
+        names = sorted(p.name for p in stage.iterdir())
+        if not replace:
+            refuse_existing(out, names)
+        _place(stage, out, names)
+    except OSError as err:
+        raise ReportInputError(f"{out}: cannot write the report: {err.strerror or err}") from None
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def _place(stage: Path, out: Path, names: list[str]) -> None:
+    """Move the staged files into ``out``: one rename of the folder if ``out`` is new."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(stage, 0o777 & ~umask)  # mkdtemp made it 0700
+    if not os.path.lexists(out):
+        try:
+            os.rename(stage, out)
+            return
+        except OSError:
+            pass  # it appeared meanwhile, or another filesystem: move file by file
+    out.mkdir(parents=True, exist_ok=True)
+    for name in names:
+        os.replace(stage / name, out / name)

@@ -1,0 +1,107 @@
+"""The leftovers of issue 12 (hostile conditions): each test fails on the main before the fix.
+
+Overwrites without asking, damaged logs counted complete on resume, non-finite check
+tolerances and baselines, a lock held by a reused PID, options silently ignored,
+duplicate sweep values, empty recoveries, three-line usage errors.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from test_report import write_experiment
+
+from grc.cli.main import main
+
+ROOT = Path(__file__).resolve().parent.parent
+QUICK = str(ROOT / "scenarios" / "quick.yaml")
+
+
+def grc(*args: str, **kw):
+    return CliRunner().invoke(main, [str(a) for a in args], **kw)
+
+
+def one_line_refusal(result, *needles: str) -> None:
+    """Exit 2, one line of output, naming each needle, no traceback."""
+    assert result.exit_code == 2, result.output
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1, result.output
+    assert "Traceback" not in result.output
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def small_experiment(tmp_path_factory) -> Path:
+    return write_experiment(tmp_path_factory.mktemp("exp"), runs=2, frames=False)
+
+
+# ---------------------------------------------------------------- 1: --out never overwrites unasked
+
+
+def test_report_out_refuses_existing_report_files_unless_force(small_experiment, tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "index.html").write_text("my own page")
+    (out / "notes.txt").write_text("keep me")
+    r = grc("report", small_experiment, "--out", out)
+    one_line_refusal(r, str(out / "index.html"), "--force")
+    assert (out / "index.html").read_text() == "my own page"
+    assert sorted(p.name for p in out.iterdir()) == ["index.html", "notes.txt"]
+    r = grc("report", small_experiment, "--out", out, "--force")
+    assert r.exit_code == 0, r.output
+    assert "grc report" in (out / "index.html").read_text()
+    assert (out / "notes.txt").read_text() == "keep me"  # --force replaces the report's files only
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging folder left
+
+
+def test_report_into_a_new_or_empty_folder_and_the_default_folder_need_no_force(small_experiment, tmp_path):
+    r = grc("report", small_experiment, "--out", tmp_path / "new")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "new" / "summary.csv").is_file()
+    (tmp_path / "empty").mkdir()
+    assert grc("report", small_experiment, "--out", tmp_path / "empty").exit_code == 0
+    for _ in range(2):  # <logdir>/report is grc's own: regenerated on every report
+        assert grc("report", small_experiment).exit_code == 0
+    r = grc("report", small_experiment, "--out", tmp_path / "new")
+    assert r.exit_code == 2  # a report written with --out is the user's: not replaced unasked
+
+
+def test_report_that_fails_half_way_writes_nothing(small_experiment, tmp_path, monkeypatch):
+    from grc.report import site
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk fell off")
+
+    monkeypatch.setattr(site, "corrections_figure", broken)  # the last figure, after three are written
+    out = tmp_path / "half"
+    with pytest.raises(RuntimeError):
+        site.write_report(small_experiment, out)
+    assert not out.exists()
+    assert list(tmp_path.iterdir()) == []  # the staging folder is gone too
+    out.mkdir()
+    (out / "index.html").write_text("old")
+    with pytest.raises(RuntimeError):
+        site.write_report(small_experiment, out, force=True)
+    assert [p.name for p in out.iterdir()] == ["index.html"] and (out / "index.html").read_text() == "old"
+
+
+def test_plan_out_and_png_refuse_existing_files_unless_force(tmp_path):
+    out, png = tmp_path / "plan.json", tmp_path / "plan.png"
+    out.write_text("precious")
+    png.write_bytes(b"precious")
+    one_line_refusal(grc("plan", QUICK, "--out", out), str(out), "--force")
+    one_line_refusal(grc("plan", QUICK, "--png", png), str(png), "--force")
+    assert out.read_text() == "precious" and png.read_bytes() == b"precious"
+    r = grc("plan", QUICK, "--out", out, "--png", png, "--force")
+    assert r.exit_code == 0, r.output
+    assert "states" in json.loads(out.read_text())
+    assert png.read_bytes().startswith(b"\x89PNG")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.json", "plan.png"]
