@@ -105,3 +105,43 @@ def test_plan_out_and_png_refuse_existing_files_unless_force(tmp_path):
     assert "states" in json.loads(out.read_text())
     assert png.read_bytes().startswith(b"\x89PNG")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.json", "plan.png"]
+
+
+# ---------------------------------------------------------------- 2: --resume reads each log whole
+
+
+def flip_byte_in_last_camera_chunk(path: Path) -> bytes:
+    """Flip one byte in the middle of the last chunk holding camera frames; return the new bytes."""
+    from mcap.reader import make_reader
+
+    from grc.logs.channels import CAMERA
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    topics = {c.id: c.topic for c in summary.channels.values()}
+    chunk = [c for c in summary.chunk_indexes if any(topics[i] == CAMERA for i in c.message_index_offsets)][-1]
+    data = bytearray(path.read_bytes())
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return bytes(data)
+
+
+def test_resume_reruns_a_log_with_a_corrupt_image_chunk_and_keeps_it_as_damaged(tmp_path):
+    from grc import logs
+
+    args = ["run", QUICK, "--out", tmp_path, "--runs", "2", "--controller", "open-loop", "--workers", "1",
+            "--camera-every", "5", "-q"]
+    assert grc(*args).exit_code == 0
+    log = tmp_path / "quick" / "open-loop" / "run-001.mcap"
+    damaged = flip_byte_in_last_camera_chunk(log)
+    assert logs.read_summary(log)["status"] == "complete"  # the summary still reads: it looked complete
+    r = grc(*args, "--resume")
+    assert r.exit_code == 0, r.output
+    assert "1 executed, 1 kept" in r.output
+    kept = tmp_path / "quick" / "open-loop" / "damaged-run-001-1.mcap"
+    assert kept.read_bytes() == damaged  # the user's bytes, kept for `grc logs recover`
+    from grc.logs.reader import read_whole
+
+    assert read_whole(log).summary["status"] == "complete"  # the re-run reads back whole
+    again = grc(*args, "--resume")
+    assert "0 executed, 2 kept" in again.output

@@ -105,6 +105,19 @@ def read_run(source: Source) -> RunLog:
     return _load(source)
 
 
+def read_whole(source: Source) -> RunLog:
+    """Read one log to its end: every message of every channel, camera frames included
+    (their chunks are decompressed and CRC-checked, not decoded), so a flipped byte
+    anywhere in the data is a ``LogError``. What ``--resume`` trusts as complete.
+
+    Parameters
+    ----------
+    source : path or binary stream
+        One log file or a stream over one.
+    """
+    return _load(source, None)
+
+
 def read_meta(source: Source) -> dict[str, Any]:
     """``/grc/meta`` of one log; ``LogError`` if it has none.
 

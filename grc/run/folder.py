@@ -12,6 +12,7 @@ options so the resumed experiment is the one that was started).
 from __future__ import annotations
 
 import errno
+import functools
 import json
 import os
 import socket
@@ -185,14 +186,30 @@ class Started:
 
 def log_status(path: Path) -> str:
     """``complete``, ``aborted`` (a finished log whose execution failed) or ``missing``
-    (absent, unfinished or unreadable)."""
-    from grc.core.errors import LogError
-    from grc.logs import read_summary
+    (absent, unfinished or unreadable).
 
+    A log counts only if it reads back whole (``grc.logs.reader.read_whole``: every
+    chunk, camera frames included, with its CRC): a flipped byte in a late image chunk
+    leaves the summary readable, and such a log must run again, not be kept as done.
+    The answer is cached per file version (inode, size, mtime): ``--resume`` asks about
+    every log several times, and reading them whole is the slow part.
+    """
+    try:
+        info = path.stat()
+    except OSError:
+        return "missing"
     if not path.is_file():
         return "missing"
+    return _status_of(str(path), info.st_ino, info.st_size, info.st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=4096)
+def _status_of(path: str, ino: int, size: int, mtime_ns: int) -> str:
+    from grc.core.errors import LogError
+    from grc.logs.reader import read_whole
+
     try:
-        summary = read_summary(path)
+        summary = read_whole(path).summary
     except LogError:
         return "missing"
     if summary is None:
