@@ -145,3 +145,52 @@ def test_resume_reruns_a_log_with_a_corrupt_image_chunk_and_keeps_it_as_damaged(
     assert read_whole(log).summary["status"] == "complete"  # the re-run reads back whole
     again = grc(*args, "--resume")
     assert "0 executed, 2 kept" in again.output
+
+
+# ---------------------------------------------------------------- 5: a lock held by a reused PID
+
+
+@pytest.fixture
+def other_process():
+    """A live process that is not grc (what a PID is reused by after a crash or a reboot)."""
+    p = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        yield p.pid
+    finally:
+        p.kill()
+        p.wait()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_lock_of_a_live_pid_that_is_another_process_is_taken_over(tmp_path, other_process):
+    from grc.run import folder
+
+    host = socket.gethostname()
+    lock = tmp_path / folder.LOCK_NAME
+    start = folder.process_start(other_process)
+    assert start is not None and start != folder.process_start(os.getpid())
+    for text in (f"{other_process} {host} 1\n",  # same PID, another start time: the PID was reused
+                 f"{other_process} {host}\n"):   # a lock without a start time whose PID is not grc
+        lock.write_text(text)
+        with folder.Lock(tmp_path):
+            holder = folder.Holder.parse(lock.read_text())
+            assert (holder.pid, holder.host, holder.start) == (os.getpid(), host, folder.process_start(os.getpid()))
+        assert not lock.exists()
+    lock.write_text(f"{other_process} {host} {start}\n")  # exactly the process that wrote it: a live holder
+    with pytest.raises(folder.BusyError, match=f"PID {other_process}"):
+        folder.Lock(tmp_path).acquire()
+    assert lock.read_text() == f"{other_process} {host} {start}\n"
+    (tmp_path / "x").mkdir()
+    with folder.Lock(tmp_path / "x"):  # a live grc holder...
+        with pytest.raises(folder.BusyError, match=f"PID {os.getpid()}"):  # ...is refused, as before
+            folder.Lock(tmp_path / "x").acquire()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
+def test_run_takes_over_a_lock_left_before_a_reboot(tmp_path, other_process):
+    exp = tmp_path / "quick"
+    exp.mkdir()
+    (exp / "grc.lock").write_text(f"{other_process} {socket.gethostname()}\n")
+    r = grc("run", QUICK, "--out", tmp_path, "--runs", "1", "--controller", "open-loop", "--workers", "1", "-q")
+    assert r.exit_code == 0, r.output
+    assert not (exp / "grc.lock").exists()

@@ -37,7 +37,8 @@ def test_a_second_writer_is_refused_naming_the_pid(tmp_path):
     exp.mkdir()
     holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        (exp / folder.LOCK_NAME).write_text(f"{holder.pid} {os.uname().nodename}\n")
+        start = folder.process_start(holder.pid)  # the holder as it writes itself: PID, host, start time
+        (exp / folder.LOCK_NAME).write_text(f"{holder.pid} {os.uname().nodename} {start}\n")
         r = grc("run", QUICK, "--out", str(tmp_path), "--runs", "1", "--controller", "open-loop", "--workers", "1")
         one_line_error(r, 1)
         assert f"PID {holder.pid}" in r.output

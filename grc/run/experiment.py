@@ -13,7 +13,7 @@ Layout of an experiment folder ``<out>/<scenario>/``::
     plan.json         the plan, reused while the scenario's hash is unchanged
     options.json      what it was started with (runs, controllers, seed...): --resume reuses it
     provenance.json   grc version, git commit, packages, host, seeds, status
-    grc.lock          while a grc process writes it (``PID host``)
+    grc.lock          while a grc process writes it (``PID host start-time``)
     <controller>/run-NNN.mcap   one log per execution
     <controller>/aborted-run-NNN-K.mcap   earlier aborted attempts, kept for the record
 

@@ -80,36 +80,105 @@ def _alive(pid: int) -> bool:
     return True
 
 
-class Lock:
-    """An exclusive writer's lock on a folder: ``<folder>/grc.lock`` holding ``PID host``.
+def process_start(pid: int) -> str | None:
+    """When process ``pid`` started (field 22 of ``/proc/PID/stat``, clock ticks since
+    boot), or None if there is no such process or no ``/proc``.
 
-    A second writer is refused with ``BusyError`` naming the PID; a lock left by a dead
-    process on this host (a SIGKILL) is taken over. Use as a context manager.
+    With the PID it names one process for good: a PID reused after a crash or reboot
+    has another start time.
+    """
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            stat = f.read().decode("ascii", "replace")
+    except OSError:
+        return None
+    fields = stat.rpartition(")")[2].split()  # the command name (field 2) may hold spaces and ')'
+    return fields[19] if len(fields) > 19 else None  # fields after the name start at field 3
+
+
+def _is_grc(pid: int) -> bool:
+    """Whether ``pid`` runs grc (its command line mentions it); True when it cannot be told."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            cmdline = f.read()
+    except FileNotFoundError:
+        return False
+    except OSError:
+        return True
+    return b"grc" in cmdline
+
+
+@dataclass(frozen=True)
+class Holder:
+    """Who holds a lock: ``pid``, ``host`` (``socket.gethostname()``) and ``start``, the
+    process's start time (``process_start``; None in a lock written without it)."""
+
+    pid: int
+    host: str
+    start: str | None = None
+
+    @classmethod
+    def me(cls) -> "Holder":
+        return cls(os.getpid(), socket.gethostname(), process_start(os.getpid()))
+
+    def line(self) -> str:
+        return f"{self.pid} {self.host}" + (f" {self.start}" if self.start else "") + "\n"
+
+    @classmethod
+    def parse(cls, text: str) -> "Holder":
+        """``PID HOST [START]``; ``ValueError`` for anything else."""
+        parts = text.split()
+        if len(parts) not in (2, 3) or int(parts[0]) <= 0:
+            raise ValueError(f"not a lock line: {text[:80]!r}")
+        return cls(int(parts[0]), parts[1], parts[2] if len(parts) == 3 else None)
+
+    def gone(self) -> bool:
+        """Whether this holder no longer runs (on this host only; another host's is assumed
+        alive). The same PID with another start time is another process (PID reuse);
+        a lock without a start time (older grc) is trusted only while its PID runs grc."""
+        if self.host != socket.gethostname():
+            return False
+        if not _alive(self.pid):
+            return True
+        start = process_start(self.pid)
+        if start is None:  # no /proc: the PID is all there is to go by
+            return False
+        if self.start is not None:
+            return start != self.start
+        return not _is_grc(self.pid)
+
+
+class Lock:
+    """An exclusive writer's lock on a folder: ``<folder>/grc.lock`` holding ``PID HOST
+    START`` (``Holder``: START is the process's start time from ``/proc``).
+
+    A second writer is refused with ``BusyError`` naming the PID; a lock whose holder is
+    gone from this host (a SIGKILL), or whose PID now belongs to another process (reused
+    after a crash or a reboot), is taken over. Use as a context manager.
     """
 
     def __init__(self, folder: Path):
         self.path = Path(folder) / LOCK_NAME
         self.held = False
 
-    def _owner(self) -> tuple[int | None, str]:
+    def _owner(self) -> Holder | None:
         try:
-            pid, _, host = self.path.read_text().strip().partition(" ")
-            return int(pid), host
-        except (OSError, ValueError):
-            return None, ""
+            return Holder.parse(self.path.read_text())
+        except (OSError, ValueError, UnicodeDecodeError):
+            return None
 
     def acquire(self) -> "Lock":
-        me = f"{os.getpid()} {socket.gethostname()}\n"
+        me = Holder.me().line()
         for _ in range(5):
             try:
                 fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
             except FileExistsError:
-                pid, host = self._owner()
-                if pid is not None and (host != socket.gethostname() or _alive(pid)):
-                    where = "" if host == socket.gethostname() else f" on {host}"
-                    raise BusyError(f"{self.path.parent} is being written by grc PID {pid}{where}; wait for it to "
-                                    f"finish (or remove {self.path} if that process is gone)") from None
-                try:  # stale (its process is gone) or unreadable half-written: take it over
+                holder = self._owner()
+                if holder is not None and not holder.gone():
+                    where = "" if holder.host == socket.gethostname() else f" on {holder.host}"
+                    raise BusyError(f"{self.path.parent} is being written by grc PID {holder.pid}{where}; wait for "
+                                    f"it to finish (or remove {self.path} if that process is gone)") from None
+                try:  # stale (its process is gone or is another one) or unreadable half-written: take it over
                     self.path.unlink()
                 except FileNotFoundError:
                     pass
@@ -125,7 +194,8 @@ class Lock:
         raise BusyError(f"{self.path}: could not take the lock (contended)")
 
     def release(self) -> None:
-        if self.held and self._owner()[0] == os.getpid():
+        owner = self._owner()
+        if self.held and owner is not None and owner.pid == os.getpid():
             try:
                 self.path.unlink()
             except OSError:
