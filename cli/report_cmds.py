@@ -7,6 +7,7 @@ status by the group. Heavy imports (pandas, matplotlib) happen inside the comman
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
@@ -75,14 +76,22 @@ def _warn_exit(warnings: list[str]) -> None:
     click.get_current_context().exit(1)
 
 
+def _tolerance(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+    """A tolerance is a finite number >= 0: ``nan`` would fail every statistic (and call
+    equal costs moved), ``inf`` would pass any change."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise click.BadParameter(f"{value!r} is not a finite number >= 0")
+    return value
+
+
 @click.command()
 @click.argument("logdir", type=click.Path(path_type=Path))
 @click.option("--baseline", "baseline_file", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Baseline JSON file (written by --update).")
-@click.option("--rtol", type=click.FloatRange(min=0), default=None,
-              help="Relative tolerance on costs [default: 0.05].")
-@click.option("--atol", type=click.FloatRange(min=0), default=None,
-              help="Absolute tolerance on costs, mm^2 [default: 5].")
+@click.option("--rtol", type=float, default=None, callback=_tolerance,
+              help="Relative tolerance on costs, a finite number >= 0 [default: 0.05].")
+@click.option("--atol", type=float, default=None, callback=_tolerance,
+              help="Absolute tolerance on costs, mm^2, a finite number >= 0 [default: 5].")
 @click.option("--update", is_flag=True, help="Write the baseline from LOGDIR instead of checking.")
 def check(logdir: Path, baseline_file: Path, rtol: float | None, atol: float | None, update: bool) -> None:
     """Compare the logged costs in LOGDIR with a baseline; exit 1 if anything moved.

@@ -194,3 +194,32 @@ def test_run_takes_over_a_lock_left_before_a_reboot(tmp_path, other_process):
     r = grc("run", QUICK, "--out", tmp_path, "--runs", "1", "--controller", "open-loop", "--workers", "1", "-q")
     assert r.exit_code == 0, r.output
     assert not (exp / "grc.lock").exists()
+
+
+# ---------------------------------------------------------------- 3, 4: grc check and non-finite numbers
+
+
+@pytest.fixture(scope="module")
+def checked(small_experiment, tmp_path_factory):
+    baseline = tmp_path_factory.mktemp("baseline") / "b.json"
+    r = grc("check", small_experiment, "--baseline", baseline, "--update")
+    assert r.exit_code == 0, r.output
+    return small_experiment, baseline
+
+
+@pytest.mark.parametrize("flag", ["--rtol", "--atol"])
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "-1", "-0.5"])
+def test_check_refuses_tolerances_that_are_not_finite_and_non_negative(checked, flag, value):
+    exp, baseline = checked
+    r = grc("check", exp, "--baseline", baseline, flag, value)
+    assert r.exit_code == 2 and "Traceback" not in r.output
+    assert flag in r.output and "finite" in r.output
+
+
+def test_check_compare_refuses_non_finite_tolerances_from_python_too(checked):
+    from grc.report import baseline as check
+
+    data = check.read_baseline(checked[1])
+    for rtol, atol in ((float("nan"), 5.0), (0.05, float("inf"))):
+        with pytest.raises(check.BaselineError, match="finite"):
+            check.compare(data, data, rtol, atol)

@@ -130,6 +130,11 @@ def statistics_from_table(table: Any, passage_means: Any, scenario: str | None =
             "controllers": controllers}
 
 
+def _finite(value: Any) -> bool:
+    """A real, finite number (not a bool, NaN or infinity)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _number(value: Any) -> float | None:
     try:
         f = float(value)
@@ -278,6 +283,8 @@ def compare(current: Mapping[str, Any], baseline: Mapping[str, Any], rtol: float
     atol : float
         Absolute tolerance on costs, mm².
     """
+    if not (_finite(rtol) and _finite(atol) and rtol >= 0 and atol >= 0):
+        raise BaselineError(f"tolerances must be finite numbers >= 0, got rtol {rtol!r}, atol {atol!r}")
     changes: list[Change] = []
     checked = 0
     cur_c, base_c = current.get("controllers", {}), baseline.get("controllers", {})
