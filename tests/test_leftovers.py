@@ -223,3 +223,33 @@ def test_check_compare_refuses_non_finite_tolerances_from_python_too(checked):
     for rtol, atol in ((float("nan"), 5.0), (0.05, float("inf"))):
         with pytest.raises(check.BaselineError, match="finite"):
             check.compare(data, data, rtol, atol)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+@pytest.mark.parametrize("where", ["mean_total_cost", "max_total_cost", "passage", "complete"])
+def test_check_refuses_a_baseline_holding_nan_or_inf(checked, tmp_path, bad, where):
+    exp, baseline = checked
+    data = json.loads(baseline.read_text())
+    stats = data["controllers"]["open-loop"]
+    if where == "passage":
+        stats["passage_mean_cost"]["passage 1"] = bad
+    else:
+        stats[where] = bad
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(data))  # json writes NaN / Infinity, and reads them back
+    r = grc("check", exp, "--baseline", path)
+    one_line_refusal(r, str(path), "open-loop", "finite")
+    assert "improvement" not in r.output
+
+
+def test_compare_never_passes_or_improves_on_nan_on_either_side(checked):
+    from grc.report import baseline as check
+
+    data = check.read_baseline(checked[1])
+    for side in ("baseline", "current"):
+        moved = json.loads(json.dumps(data))
+        moved["controllers"]["open-loop"]["mean_total_cost"] = float("nan")
+        base, cur = (moved, data) if side == "baseline" else (data, moved)
+        comparison = check.compare(cur, base)
+        assert not comparison.ok
+        assert [(c.statistic, c.verdict) for c in comparison.changes] == [("mean_total_cost", "changed")]

@@ -16,6 +16,8 @@ equal; one missing is a move. Anything outside is *moved*: up is a ``regression`
 down an ``improvement``; both fail the check, so a better controller updates the
 baseline on purpose (``--update``). A controller or passage in the baseline but not in
 the logs is ``missing``; in the logs but not the baseline, ``new``; both fail too.
+A baseline holding NaN or an infinity is refused (exit 2); given one anyway, ``compare``
+calls it ``changed``: NaN is neither better nor worse, and never within tolerance.
 
 The baseline file (JSON, ``BASELINE_FORMAT``)::
 
@@ -173,13 +175,14 @@ def read_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not isinstance(controllers, dict) or not all(isinstance(v, dict) for v in controllers.values()):
         raise BaselineError(f"{path}: \"controllers\" must map controller names to statistics")
     for name, stats in controllers.items():
-        for key in COUNT_STATS + COST_STATS:
-            value = stats.get(key)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
-                raise BaselineError(f"{path}: controllers.{name}.{key}: a number or null, got {value!r}")
         means = stats.get("passage_mean_cost", {})
         if not isinstance(means, dict):
             raise BaselineError(f"{path}: controllers.{name}.passage_mean_cost: a mapping of passage -> mm^2")
+        values = [(key, stats.get(key)) for key in COUNT_STATS + COST_STATS]
+        values += [(f"passage_mean_cost.{p}", v) for p, v in means.items()]
+        for key, value in values:
+            if value is not None and not _finite(value):  # NaN compares unequal to everything
+                raise BaselineError(f"{path}: controllers.{name}.{key}: a finite number or null, got {value!r}")
     return data
 
 
@@ -319,6 +322,8 @@ def compare(current: Mapping[str, Any], baseline: Mapping[str, Any], rtol: float
                 continue
             if b is None or c is None:
                 changes.append(Change(name, label, b, c, "missing" if c is None else "new"))
+            elif not (_finite(b) and _finite(c)):  # NaN is neither better nor worse: never a pass
+                changes.append(Change(name, label, b, c, "changed"))
             elif not within(float(c), float(b), rtol, atol):
                 changes.append(Change(name, label, float(b), float(c), "regression" if c > b else "improvement"))
     return Comparison(tuple(changes), checked, rtol, atol)
