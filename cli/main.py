@@ -18,12 +18,38 @@ import click
 from grc.core.errors import GrcError, UsageError
 
 
+class OneLineUsageError(click.ClickException):
+    """A click usage error shown as one line, ``Error: <message>`` (exit 2): click's own
+    prints three (Usage, Try --help, Error), which breaks the one-line rule for bad input."""
+
+    exit_code = 2
+
+    def show(self, file=None) -> None:
+        click.echo(f"Error: {' '.join(self.format_message().split())}", err=True, file=file)
+
+
+def _one_line(err: click.UsageError) -> click.ClickException:
+    if isinstance(err, click.exceptions.NoArgsIsHelpError):  # `grc` alone: the help is the answer
+        return err
+    where = f"{err.ctx.command_path}: " if err.ctx is not None else ""  # which command, as click's Usage line said
+    return OneLineUsageError(where + err.format_message())
+
+
 class GrcGroup(click.Group):
-    """Maps grc's own errors to one clear line and their exit status."""
+    """Maps grc's own errors, and click's usage errors (of this group and every command
+    under it), to one clear line and their exit status."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except click.UsageError as e:  # the group's own options (grc --bogus)
+            raise _one_line(e) from None
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
+        except click.UsageError as e:  # a command's arguments, an unknown command
+            raise _one_line(e) from None
         except GrcError as e:
             if ctx.obj and ctx.obj.get("debug"):
                 raise

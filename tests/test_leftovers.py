@@ -25,7 +25,7 @@ QUICK = str(ROOT / "scenarios" / "quick.yaml")
 
 
 def grc(*args: str, **kw):
-    return CliRunner().invoke(main, [str(a) for a in args], **kw)
+    return CliRunner().invoke(main, [str(a) for a in args], prog_name="grc", **kw)
 
 
 def one_line_refusal(result, *needles: str) -> None:
@@ -253,3 +253,52 @@ def test_compare_never_passes_or_improves_on_nan_on_either_side(checked):
         comparison = check.compare(cur, base)
         assert not comparison.ok
         assert [(c.statistic, c.verdict) for c in comparison.changes] == [("mean_total_cost", "changed")]
+
+
+# ---------------------------------------------------------------- 9: click usage errors are one line
+
+
+def _commands(group, prefix=()):
+    import click
+
+    for name, cmd in sorted(group.commands.items()):
+        if isinstance(cmd, click.Group):
+            yield from _commands(cmd, prefix + (name,))
+        else:
+            yield prefix + (name,)
+
+
+ALL_COMMANDS = list(_commands(main))
+
+
+@pytest.mark.parametrize("command", [" ".join(c) for c in ALL_COMMANDS])
+def test_an_unknown_option_is_one_line_for_every_command(command):
+    r = grc(*command.split(), "--no-such-option")
+    one_line_refusal(r, f"grc {command}: No such option", "--no-such-option")
+    assert r.output.startswith("Error: ")
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--bogus"], "grc: No such option '--bogus'"),
+    (["nosuch"], "grc: No such command 'nosuch'"),
+    (["scenarios", "nosuch"], "grc scenarios: No such command 'nosuch'"),
+    (["scenarios", "show"], "grc scenarios show: Missing argument 'FILE'"),
+    (["check", "somewhere"], "Missing option '--baseline'"),
+    (["run", QUICK, "--runs", "0"], "Invalid value for '--runs': 0 is not in the range x>=1"),
+    (["report", ".", "--format", "gif"], "unknown figure format gif"),
+    (["run", QUICK, "--set", "no equals sign"], "--set"),
+    (["plan", QUICK, "-w", "2"], "Invalid value for '-w'"),
+])
+def test_usage_errors_are_one_line_and_keep_the_message(args, message):
+    r = grc(*args)
+    one_line_refusal(r, message)
+    assert r.output.startswith("Error: ") and "Usage:" not in r.output and "--help" not in r.output
+
+
+def test_grc_alone_still_shows_the_help(tmp_path):
+    r = grc()
+    assert "Commands:" in r.output and "run" in r.output
+    p = subprocess.run([sys.executable, "-m", "grc", "run", "--bogus"], capture_output=True, text=True, cwd=tmp_path)
+    assert p.returncode == 2 and p.stdout == ""
+    assert p.stderr.splitlines() == ["Error: grc run: No such option '--bogus'. (Did you mean one of: '--out', "
+                                     "'--runs'?)"]
