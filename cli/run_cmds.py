@@ -116,6 +116,13 @@ def execution_options(f):
     return f
 
 
+def _check_executor(opts: dict) -> None:
+    """``--scheduler`` names a Dask scheduler: without ``--executor dask`` it would be ignored."""
+    if opts.get("scheduler") and opts.get("executor") != "dask":
+        raise click.BadParameter(f"a Dask scheduler ({opts['scheduler']}) is used only with --executor dask; "
+                                 "add it, or drop --scheduler", param_hint="--scheduler")
+
+
 def _started_options(exp_dir: Path, given: dict) -> dict:
     """With ``--resume``: the options ``exp_dir`` was started with; a contradicting explicit
     option is refused (exit 2)."""
@@ -245,6 +252,7 @@ def run(scenario_file, out, sets, resume, **opts) -> None:
     """
     from grc.run import experiment
 
+    _check_executor(opts)
     s = load_scenario(scenario_file, sets)
     exp_dir = experiment.experiment_dir(out, s)
     if resume and not sets and (recorded := _recorded_overrides(exp_dir)):
@@ -284,6 +292,7 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     from grc.run import experiment
     from grc.run import sweep as sw
 
+    _check_executor(opts)
     texts = tuple(sets)
     if resume:
         pts, recorded_runs = sw.recorded_grid(out)

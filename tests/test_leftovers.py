@@ -302,3 +302,15 @@ def test_grc_alone_still_shows_the_help(tmp_path):
     assert p.returncode == 2 and p.stdout == ""
     assert p.stderr.splitlines() == ["Error: grc run: No such option '--bogus'. (Did you mean one of: '--out', "
                                      "'--runs'?)"]
+
+
+# ---------------------------------------------------------------- 6: --scheduler without --executor dask
+
+
+@pytest.mark.parametrize("command", [["run", QUICK], ["sweep", QUICK, "--set", "perception.influence=0.005"]])
+@pytest.mark.parametrize("executor", [[], ["--executor", "process"]])
+def test_scheduler_without_the_dask_executor_is_refused(tmp_path, command, executor):
+    r = grc(*command, "--out", tmp_path / "out", "--runs", "1", "--controller", "open-loop", "--workers", "1",
+            "--scheduler", "tcp://127.0.0.1:1", *executor)
+    one_line_refusal(r, "--scheduler", "--executor dask")
+    assert not (tmp_path / "out").exists()
