@@ -314,3 +314,21 @@ def test_scheduler_without_the_dask_executor_is_refused(tmp_path, command, execu
             "--scheduler", "tcp://127.0.0.1:1", *executor)
     one_line_refusal(r, "--scheduler", "--executor dask")
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------- 7: duplicate sweep values
+
+
+@pytest.mark.parametrize("values", ["1,1", "0.005,5e-3", "0.001,0.002,0.001", "[1, 2],[1,2]", "0.004, 0.004"])
+def test_sweep_refuses_a_value_given_twice_naming_the_key(tmp_path, values):
+    r = grc("sweep", QUICK, "--out", tmp_path / "sw", "--set", f"perception.influence={values}", "--runs", "1",
+            "--controller", "open-loop", "--workers", "1")
+    one_line_refusal(r, "perception.influence", "twice")
+    assert not (tmp_path / "sw").exists()
+
+
+def test_sweep_grid_keeps_distinct_values_that_merely_look_alike():
+    from grc.run import sweep
+
+    grid = sweep.parse_grid(("a.b=1,true,'1',1.5",))
+    assert [v for _, v in grid["a.b"]] == [1, True, "1", 1.5]

@@ -70,7 +70,21 @@ def parse_grid(assignments: tuple[str, ...]) -> dict[str, list[tuple[str, Any]]]
             raise FieldError(path, "given twice; list all its values in one --set")
         texts = split_values(values)
         grid[path] = [(t, ov.parse_value(t, path)) for t in texts]
+        seen: dict[str, str] = {}
+        for t, v in grid[path]:
+            twin = seen.get(_same_value(v))
+            if twin is not None:  # an earlier value equal to this one: the point would run twice
+                also = "" if twin == t else f" (also as {twin!r})"
+                raise FieldError(path, f"value {t!r} is given twice{also}; list each value once")
+            seen[_same_value(v)] = t
     return grid
+
+
+def _same_value(value: Any) -> str:
+    """A key equal for values that make the same scenario: 1, 1.0 and 1e0 alike (not True)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        return f"number:{float(value)!r}"
+    return json.dumps(value, sort_keys=True, default=str)
 
 
 def points(grid: dict[str, list[tuple[str, Any]]]) -> list[Point]:
