@@ -332,3 +332,42 @@ def test_sweep_grid_keeps_distinct_values_that_merely_look_alike():
 
     grid = sweep.parse_grid(("a.b=1,true,'1',1.5",))
     assert [v for _, v in grid["a.b"]] == [1, True, "1", 1.5]
+
+
+# ---------------------------------------------------------------- 8: recover of nothing, recover of not-MCAP
+
+
+def _unfinished_mcap(channels: bool) -> bytes:
+    """What a writer killed before its first message leaves: magic and header (and its
+    schemas and channels, when it wrote them unchunked)."""
+    import io
+
+    from mcap.writer import Writer
+
+    buf = io.BytesIO()
+    w = Writer(buf, use_chunking=False)
+    w.start(profile="", library="test")
+    if channels:
+        sid = w.register_schema("grc.Meta", "jsonschema", b"{}")
+        w.register_channel("/grc/meta", "json", sid)
+    return buf.getvalue()  # never finished: no footer
+
+
+@pytest.mark.parametrize("content", ["header", "channels"])
+def test_recover_of_a_part_without_messages_says_nothing_to_recover_and_writes_nothing(tmp_path, content):
+    part = tmp_path / "run-000.mcap.part"
+    data = _unfinished_mcap(content == "channels")
+    part.write_bytes(data)
+    r = grc("logs", "recover", part)
+    one_line_refusal(r, str(part), "nothing to recover")
+    assert [p.name for p in tmp_path.iterdir()] == ["run-000.mcap.part"] and part.read_bytes() == data
+
+
+@pytest.mark.parametrize("data", [b"", b"hello, this is not a log\n", b"\x89MCA", b"PK\x03\x04" + bytes(200)])
+def test_recover_of_a_file_that_is_not_mcap_is_bad_input(tmp_path, data):
+    src = tmp_path / "x.mcap"
+    src.write_bytes(data)
+    r = grc("logs", "recover", src)
+    one_line_refusal(r, str(src), "not an MCAP file")
+    assert [p.name for p in tmp_path.iterdir()] == ["x.mcap"]
+

@@ -11,6 +11,9 @@ What it promises, because a user runs it on the only copy of an execution:
 - The output is written to a temporary name in the target folder, read back (indexed,
   every message there, every JSON message decodes) and only then given its name.
 
+- A file that is not an MCAP file, or holds no message (a ``.part`` cut after its
+  header), is refused as bad input (``LogInputError``, exit 2): there is nothing to recover.
+
 Anything else is refused with ``LogError`` and nothing is left behind.
 """
 
@@ -231,7 +234,12 @@ def recover(src: str | os.PathLike[str], out: str | os.PathLike[str] | None = No
     with mcapio.opened(src) as (stream, name):
         data = stream.read()
         mode = stat.S_IMODE(os.fstat(stream.fileno()).st_mode)
+    if not data.startswith(mcapio.MAGIC):  # bad input, not a damaged log: exit 2
+        raise LogInputError(f"{name}: not an MCAP file (it does not start with the MCAP magic); nothing recovered")
     content = _salvage(data, name)
+    if not content.items:  # a killed writer's header, schemas, channels: an empty log helps no one
+        raise LogInputError(f"{name}: nothing to recover (no message was written before it ended); "
+                            "nothing written")
     target = Path(out) if out is not None else default_target(src, content.has_topic(ch.SUMMARY))
     _check_target(src, target, force)
     try:
