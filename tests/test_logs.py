@@ -314,6 +314,11 @@ def test_truncated_file_streams_its_complete_prefix(small_run, tmp_path):
         # recover keeps exactly the whole messages of the prefix, as an indexed file
         src = tmp_path / f"run-{off:06d}.mcap"
         src.write_bytes(data[:off])
+        if not sum(log.counts.values()):  # cut before the first message: nothing to recover
+            with pytest.raises(LogError, match="nothing to recover"):
+                logs.recover(src)
+            assert not (tmp_path / f"recovered-run-{off:06d}.mcap").exists()
+            continue
         out = logs.recover(src)
         assert out == tmp_path / f"recovered-run-{off:06d}.mcap" and src.read_bytes() == data[:off]
         with open(out, "rb") as f:
