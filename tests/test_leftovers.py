@@ -371,3 +371,49 @@ def test_recover_of_a_file_that_is_not_mcap_is_bad_input(tmp_path, data):
     one_line_refusal(r, str(src), "not an MCAP file")
     assert [p.name for p in tmp_path.iterdir()] == ["x.mcap"]
 
+
+
+# ---------------------------------------------------------------- 10: one summary-against-steps check
+
+from hypothesis import given, settings as hsettings, strategies as st  # noqa: E402
+
+_step_cost = st.one_of(st.floats(0.0, 1e4, allow_nan=False), st.none())
+_summary_total = st.one_of(st.floats(0.0, 1e5, allow_nan=False), st.none(), st.just("x"))
+
+
+@hsettings(max_examples=80, deadline=None)
+@given(ns=st.lists(st.integers(1, 8), max_size=8), costs=st.lists(_step_cost, min_size=8, max_size=8),
+       total=_summary_total, declared=st.one_of(st.integers(0, 9), st.none()),
+       status=st.sampled_from(["complete", "aborted"]), consistent=st.booleans())
+def test_report_and_logs_make_the_same_check(ns, costs, total, declared, status, consistent):
+    """``grc.report.verify_totals`` (DataFrames) and ``grc.logs.verify`` (a RunLog) say the same."""
+    import dataclasses
+    import math
+
+    from grc import logs, report
+
+    if consistent:  # a log as the writer makes it, so the empty answer is tested too
+        ns, costs = list(range(1, len(ns) + 1)), [c or 0.0 for c in costs]
+        total, declared = math.fsum(costs[: len(ns)]), len(ns)
+    running, steps = 0.0, []
+    for n, c in zip(ns, costs):
+        running += c or 0.0
+        steps.append({"n": n, "cost": c, "cumulative": running})
+    summary = {"status": status, "total_cost": total, "steps": declared}
+    log = logs.RunLog(meta={"run": 0}, plan=None, steps=steps, summary=summary, file="f.mcap")
+    from_log = [p.removeprefix("f.mcap: ") for p in logs.verify(log)]
+    frame = log.to_pandas() if steps else __import__("pandas").DataFrame({"n": [], "cost": [], "cumulative": []})
+    assert report.verify_totals(frame, summary) == from_log
+    if consistent:
+        assert from_log == []
+    no_summary = dataclasses.replace(log, summary=None)
+    assert report.verify_totals(frame, None) == [p.removeprefix("f.mcap: ") for p in logs.verify(no_summary)]
+
+
+def test_the_report_has_no_summary_check_of_its_own():
+    import inspect
+
+    from grc.report import metrics
+
+    source = inspect.getsource(metrics.verify_totals)
+    assert "check_summary" in source and "fsum" not in source and "nansum" not in source

@@ -224,7 +224,7 @@ def test_verify_names_each_contradiction(run_file):
     summary, steps = log.summary, log.steps
     cases = {
         "not the sum of the step costs": _with(log, summary={**summary, "total_cost": summary["total_cost"] * 1.001}),
-        "total_cost is None": _with(log, summary={**summary, "total_cost": None}),
+        "total_cost is null on a complete run": _with(log, summary={**summary, "total_cost": None}),
         "duplicated: [2]": _with(log, steps=steps[:2] + [steps[1]] + steps[2:]),
         "missing: [3]": _with(log, steps=steps[:2] + steps[3:]),
         "summary says 5 steps, the log holds 4": _with(log, steps=steps[:4]),

@@ -474,8 +474,8 @@ def test_same_counts_different_run_indices_are_flagged(tmp_path):
 
 @pytest.mark.parametrize("patch, message", [
     ({"total_cost": None}, "total_cost is null on a complete run"),
-    ({"total_cost": 1.0}, "!= sum of step costs"),
-    ({"steps": 40}, "step(s) missing"),
+    ({"total_cost": 1.0}, "is not the sum of the step costs"),
+    ({"steps": 40}, "summary says 40 steps"),
 ])
 def test_summary_checked_against_its_steps(tmp_path, patch, message):
     exp_dir = write_experiment(tmp_path, ["open-loop"], runs=2, frames=False, summary_patch={("open-loop", 1): patch})
@@ -486,12 +486,12 @@ def test_summary_checked_against_its_steps(tmp_path, patch, message):
 def test_verify_totals_cases():
     steps = pd.DataFrame({"n": [1, 2, 2, 4], "cost": [1.0, 2.0, 2.0, np.nan]})
     problems = report.verify_totals(steps, {"status": "complete", "total_cost": 5.0, "steps": 4})
-    assert any("logged more than once" in p for p in problems) and any("missing" in p for p in problems)
+    assert any("duplicated: [2]" in p for p in problems) and any("missing: [3]" in p for p in problems)
     assert any("null" in p for p in problems)
     ok = pd.DataFrame({"n": [1, 2], "cost": [1e6, 2e6]})
     assert report.verify_totals(ok, {"status": "complete", "total_cost": 3e6 * (1 + 1e-8), "steps": 2}) == []
     assert report.verify_totals(ok, {"status": "aborted", "total_cost": None, "steps": 2}) == []
-    assert report.verify_totals(ok, None) == ["no /grc/summary"]
+    assert report.verify_totals(ok, None) == [logs.reader.SUMMARY_MISSING]
 
 
 def test_passages_from_step_rows_without_a_plan():
@@ -758,7 +758,7 @@ def test_verify_totals_accepts_consistent_and_flags_wrong_totals(costs):
     assert report.verify_totals(steps, {"status": "complete", "total_cost": total, "steps": len(costs)}) == []
     wrong = total * 1.01 + 1.0
     problems = report.verify_totals(steps, {"status": "complete", "total_cost": wrong, "steps": len(costs)})
-    assert len(problems) == 1 and "!= sum of step costs" in problems[0]
+    assert len(problems) == 1 and "is not the sum of the step costs" in problems[0]
 
 
 @given(st.lists(st.tuples(st.floats(1.0, 1e4), st.floats(1.0, 1e4)), min_size=2, max_size=12),

@@ -12,6 +12,7 @@ the functions that build DataFrames.
 from __future__ import annotations
 
 import math
+import numbers
 import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -169,14 +170,86 @@ def read_topic(source: Source, topic: str) -> list[dict[str, Any]]:
     return [mcapio.decode(m, topic, name) for t, m in raw.messages if t == topic]
 
 
+SUMMARY_MISSING = f"{ch.SUMMARY} is missing: the run did not finish"
+
+
+def check_summary(steps: Sequence[Mapping[str, Any]], summary: Mapping[str, Any] | None, *,
+                  planned: int | None = None, rtol: float = 1e-6) -> list[str]:
+    """Contradictions between a run's summary and its steps, as short sentences (empty:
+    consistent). Pure: the one check behind ``verify`` (a ``RunLog``) and
+    ``grc.report.metrics.verify_totals`` (a run's DataFrame rows).
+
+    Checked: step indices are 1..k in order with none missing or duplicated; no step cost
+    is null; the summary is present, its ``steps`` equals the steps logged, and a complete
+    run executed every ``planned`` state; ``total_cost`` is a number on a complete run
+    (null is allowed on an aborted one) and equals the sum of the step costs and the
+    last step's ``cumulative`` within ``rtol``.
+
+    Parameters
+    ----------
+    steps : sequence of mapping
+        The run's steps in write order, each with ``n``, ``cost`` (mm^2) and optionally
+        ``cumulative`` (mm^2); NaN counts as null, as in a DataFrame.
+    summary : mapping or None
+        Its ``/grc/summary`` (``status``, ``total_cost``, ``steps``); None if absent.
+    planned : int, optional
+        States the plan has to execute (not checked when None).
+    rtol : float
+        Relative tolerance of the cost sums (absolute floor 1e-9 mm^2).
+
+    Returns
+    -------
+    list of str
+        One line per problem.
+
+    >>> check_summary([{"n": 1, "cost": 1.0}, {"n": 2, "cost": 2.0}], {"status": "complete", "total_cost": 3.0, "steps": 2})
+    []
+    >>> check_summary([{"n": 1, "cost": 1.0}], {"status": "complete", "total_cost": None, "steps": 1})
+    ['total_cost is null on a complete run']
+    """
+    problems: list[str] = []
+    ns = [_index(s.get("n")) for s in steps]
+    if ns != list(range(1, len(ns) + 1)):
+        known = [n for n in ns if n is not None]
+        duplicated = sorted({n for n in known if known.count(n) > 1})
+        missing = sorted(set(range(1, max(known, default=0) + 1)) - set(known))
+        problems.append(f"step indices are not 1..{len(ns)} in order"
+                        + (f"; duplicated: {duplicated[:5]}" if duplicated else "")
+                        + (f"; missing: {missing[:5]}" if missing else ""))
+    costs = [s.get("cost") for s in steps]
+    nulls = [s.get("n") for s, c in zip(steps, costs) if not _is_real(c)]
+    if nulls:
+        problems.append(f"{len(nulls)} step cost(s) are null or not numbers (n = {nulls[:5]})")
+    if summary is None:
+        return problems + [SUMMARY_MISSING]
+    status = summary.get("status")
+    declared = summary.get("steps")
+    if _index(declared) != len(steps):
+        problems.append(f"summary says {declared} steps, the log holds {len(steps)}")
+    if status == ch.STATUS_COMPLETE and planned is not None and len(steps) != planned:
+        problems.append(f"complete, but {len(steps)} of {planned} planned states were logged")
+    total = summary.get("total_cost")
+    if not _is_real(total):
+        if total is not None and not (isinstance(total, float) and math.isnan(total)):
+            problems.append(f"total_cost is not a number ({total!r})")
+        elif status == ch.STATUS_COMPLETE:
+            problems.append("total_cost is null on a complete run")
+    elif not nulls:
+        summed = math.fsum(float(c) for c in costs)
+        if not math.isclose(total, summed, rel_tol=rtol, abs_tol=1e-9):
+            problems.append(f"total_cost {total:.6g} mm^2 is not the sum of the step costs {summed:.6g} mm^2")
+        last = steps[-1].get("cumulative") if steps else 0.0
+        if _is_real(last) and not math.isclose(total, last, rel_tol=rtol, abs_tol=1e-9):
+            problems.append(f"total_cost {total:.6g} mm^2 is not the last step's cumulative {last:.6g} mm^2")
+    return problems
+
+
 def verify(log: RunLog, rtol: float = 1e-6) -> list[str]:
     """Contradictions inside one run log, as short sentences (empty: consistent).
 
-    Checked: a meta and a summary are present; step indices are 1..k in order with none
-    missing or duplicated; the summary's ``steps`` equals the steps logged, and a
-    complete run executed every planned state; the summary's ``total_cost`` is a number
-    on a complete run and equals the sum of the step costs (and the last step's
-    ``cumulative``) within ``rtol``; no step cost is null.
+    Checked: a meta is present, and ``check_summary`` of its steps and summary against
+    the plan (the summary's ``planned_states``, else ``/grc/plan``'s states unless the
+    run re-planned, which makes ``/grc/plan`` stale).
 
     Parameters
     ----------
@@ -191,49 +264,22 @@ def verify(log: RunLog, rtol: float = 1e-6) -> list[str]:
         One line per problem, naming the file.
     """
     where = log.file or "<stream>"
-    problems: list[str] = []
-    if log.meta is None:
-        problems.append(f"{ch.META} is missing")
-    ns = [s.get("n") for s in log.steps]
-    expected = list(range(1, len(ns) + 1))
-    if ns != expected:
-        duplicated = sorted({n for n in ns if isinstance(n, int) and ns.count(n) > 1})
-        missing = sorted(set(range(1, max([n for n in ns if isinstance(n, int)], default=0) + 1)) - set(ns))
-        problems.append(f"step indices are not 1..{len(ns)} in order"
-                        + (f"; duplicated: {duplicated[:5]}" if duplicated else "")
-                        + (f"; missing: {missing[:5]}" if missing else ""))
-    costs = [s.get("cost") for s in log.steps]
-    nulls = [s.get("n") for s, c in zip(log.steps, costs) if not _is_real(c)]
-    if nulls:
-        problems.append(f"{len(nulls)} step cost(s) are null or not numbers (n = {nulls[:5]})")
-    summary = log.summary
-    if summary is None:
-        problems.append(f"{ch.SUMMARY} is missing: the run did not finish")
-        return [f"{where}: {p}" for p in problems]
-    status = summary.get("status")
-    total = summary.get("total_cost")
-    if summary.get("steps") != len(log.steps):
-        problems.append(f"summary says {summary.get('steps')} steps, the log holds {len(log.steps)}")
-    planned = summary.get("planned_states")
-    if planned is None and log.plan is not None and not log.replans:  # a re-plan makes /grc/plan stale
+    problems = [] if log.meta is not None else [f"{ch.META} is missing"]
+    planned = (log.summary or {}).get("planned_states")
+    if planned is None and log.plan is not None and not log.replans:
         planned = len(log.plan.get("states") or []) - 1
-    if status == ch.STATUS_COMPLETE and isinstance(planned, int) and len(log.steps) != planned:
-        problems.append(f"complete, but {len(log.steps)} of {planned} planned states were logged")
-    if not _is_real(total):
-        if status == ch.STATUS_COMPLETE:
-            problems.append(f"complete, but total_cost is {total!r}")
-    elif not nulls:
-        summed = math.fsum(costs)
-        if not math.isclose(total, summed, rel_tol=rtol, abs_tol=1e-9):
-            problems.append(f"total_cost {total:.6g} mm^2 is not the sum of the step costs {summed:.6g} mm^2")
-        last = log.steps[-1].get("cumulative") if log.steps else 0.0
-        if _is_real(last) and not math.isclose(total, last, rel_tol=rtol, abs_tol=1e-9):
-            problems.append(f"total_cost {total:.6g} mm^2 is not the last step's cumulative {last:.6g} mm^2")
+    problems += check_summary(log.steps, log.summary, planned=planned if isinstance(planned, int) else None,
+                              rtol=rtol)
     return [f"{where}: {p}" for p in problems]
 
 
+def _index(v: Any) -> int | None:
+    """``v`` as a step index (3, 3.0 or numpy's 3), or None if it is not a whole number."""
+    return int(v) if _is_real(v) and float(v).is_integer() else None
+
+
 def _is_real(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _name(source: Source) -> str:

@@ -207,10 +207,11 @@ def load(logdir: str | os.PathLike[str], *, strict: bool = False) -> Experiment:
     for name in order:
         if plans.get(name) is None:
             notes.append(f"{name}: no /grc/plan logged: passages taken from the step rows, no planned cost")
+    from grc.logs.reader import SUMMARY_MISSING
     from grc.report.metrics import verify_experiment
 
     for file, problems in verify_experiment(steps, runs).items():
-        what = "log without its summary (truncated or damaged)" if problems == ["no /grc/summary"] else \
+        what = "log without its summary (truncated or damaged)" if problems == [SUMMARY_MISSING] else \
             f"summary disagrees with its steps: {'; '.join(problems)}"
         warnings.append(f"{file}: {what}")
     warnings += run_count_problems(runs, order)

@@ -405,17 +405,14 @@ def run_metrics(steps: "pd.DataFrame | None", runs: "pd.DataFrame",
 
 
 def verify_totals(steps: "pd.DataFrame", summary: Mapping[str, Any] | None, rtol: float = 1e-6) -> list[str]:
-    """Problems of one run's summary against its own steps (empty: consistent).
-
-    The same checks ``grc.logs.verify`` makes on the logs branch (dedupe there when it
-    lands): a complete run has a finite ``total_cost`` equal to the sum of its step
-    costs within ``rtol`` relative (1e-9 mm² absolute for zero), one step per state
-    ``1..steps`` with no gaps or repeats, and ``steps`` equal to the steps logged.
+    """Problems of one run's summary against its own steps (empty: consistent):
+    ``grc.logs.reader.check_summary`` (the check ``grc.logs.verify`` makes on a ``RunLog``)
+    on the run's DataFrame rows.
 
     Parameters
     ----------
     steps : DataFrame
-        The run's step rows (``n``, ``cost``).
+        The run's step rows (``n``, ``cost``, ``cumulative``), in file order.
     summary : mapping or None
         Its ``/grc/summary`` (``status``, ``total_cost``, ``steps``).
     rtol : float
@@ -428,38 +425,11 @@ def verify_totals(steps: "pd.DataFrame", summary: Mapping[str, Any] | None, rtol
     >>> verify_totals(s, {"status": "complete", "total_cost": None, "steps": 2})
     ['total_cost is null on a complete run']
     """
-    import pandas as pd
+    from grc.logs.reader import check_summary
 
-    if summary is None:
-        return ["no /grc/summary"]
-    problems: list[str] = []
-    n = pd.to_numeric(steps["n"], errors="coerce").to_numpy(float) if "n" in steps else np.zeros(0)
-    cost = pd.to_numeric(steps["cost"], errors="coerce").to_numpy(float) if "cost" in steps else np.zeros(0)
-    counts = pd.Series(n).value_counts()
-    repeated = sorted(int(k) for k, v in counts.items() if v > 1 and np.isfinite(k))
-    if repeated:
-        problems.append(f"state(s) {', '.join(map(str, repeated[:5]))} logged more than once")
-    declared = summary.get("steps")
-    if isinstance(declared, (int, float)) and not isinstance(declared, bool) and math.isfinite(declared):
-        missing = sorted(set(range(1, int(declared) + 1)) - {int(k) for k in n if np.isfinite(k)})
-        if missing:
-            problems.append(f"{len(missing)} step(s) missing (e.g. state {missing[0]}) of {int(declared)}")
-        if len(n) != int(declared) and not missing and not repeated:
-            problems.append(f"summary says {int(declared)} steps, {len(n)} logged")
-    total = summary.get("total_cost")
-    complete = summary.get("status") == ch.STATUS_COMPLETE
-    if total is None or (isinstance(total, float) and not math.isfinite(total)):
-        if complete:
-            problems.append("total_cost is null on a complete run")
-        return problems
-    if isinstance(total, bool) or not isinstance(total, (int, float)):
-        return problems + [f"total_cost is not a number ({total!r})"]
-    summed = float(np.nansum(cost))
-    if not np.isfinite(cost).all() and complete:
-        problems.append(f"{int((~np.isfinite(cost)).sum())} step cost(s) are null")
-    if abs(summed - total) > max(rtol * max(abs(summed), abs(total)), 1e-9):
-        problems.append(f"total_cost {total:.6g} mm² != sum of step costs {summed:.6g} mm²")
-    return problems
+    columns = [c for c in ("n", "cost", "cumulative") if c in steps]
+    rows = steps[columns].to_dict("records") if columns else [{} for _ in range(len(steps))]
+    return check_summary(rows, summary, rtol=rtol)
 
 
 def verify_experiment(steps: "pd.DataFrame", runs: "pd.DataFrame") -> dict[str, list[str]]:
