@@ -417,3 +417,44 @@ def test_the_report_has_no_summary_check_of_its_own():
 
     source = inspect.getsource(metrics.verify_totals)
     assert "check_summary" in source and "fsum" not in source and "nansum" not in source
+
+
+# ---------------------------------------------------------------- 11: --set of one nested key keeps its siblings
+
+
+def test_set_of_one_backend_key_keeps_the_scenarios_other_backend_keys(tmp_path):
+    """Not a defect: ``--set`` edits the scenario's data at the leaf (grc.scenario.overrides),
+    and ``with_overrides`` (backend options) merges over the scenario's settings."""
+    import yaml
+
+    from grc.backends import backend_settings
+    from grc.cli.main import load_scenario
+
+    data = yaml.safe_load(Path(QUICK).read_text())
+    data.setdefault("backend", {}).setdefault("sim", {}).update({"iterations": 6, "friction": 0.3})
+    path = tmp_path / "q.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    s = load_scenario(str(path), {"backend.sim.settle_time": 0.1})
+    sim = s.backend.of("sim")
+    assert (sim.iterations, sim.friction, sim.settle_time) == (6, 0.3, 0.1)
+    shown = grc("scenarios", "show", path, "--set", "backend.sim.settle_time=0.1")
+    resolved = yaml.safe_load(shown.output)["backend"]["sim"]
+    assert (resolved["iterations"], resolved["friction"], resolved["settle_time"]) == (6, 0.3, 0.1)
+    merged = backend_settings(s, "sim", {"max_speed": 0.05})  # what make_backend(**options) builds
+    assert (merged.iterations, merged.friction, merged.settle_time, merged.max_speed) == (6, 0.3, 0.1, 0.05)
+
+
+def test_backend_settings_are_flat_so_the_top_level_merge_keeps_everything():
+    """``with_overrides`` merges field by field; a nested settings dataclass would lose the
+    siblings of an overridden nested key, so none may appear without a deep merge."""
+    import dataclasses
+    import typing
+
+    from grc.backends import SETTINGS
+
+    def dataclass_inside(tp) -> bool:
+        return dataclasses.is_dataclass(tp) or any(dataclass_inside(a) for a in typing.get_args(tp))
+
+    nested = [(name, field) for name, cls in SETTINGS.items()
+              for field, tp in typing.get_type_hints(cls).items() if dataclass_inside(tp)]
+    assert len(SETTINGS) >= 2 and nested == []
