@@ -458,3 +458,24 @@ def test_backend_settings_are_flat_so_the_top_level_merge_keeps_everything():
     nested = [(name, field) for name, cls in SETTINGS.items()
               for field, tp in typing.get_type_hints(cls).items() if dataclass_inside(tp)]
     assert len(SETTINGS) >= 2 and nested == []
+
+
+def test_sweep_report_out_refuses_existing_report_files_unless_force(tmp_path):
+    root = tmp_path / "sw"
+    points = []
+    for v in (0.002, 0.01):
+        name = f"perception.influence-{v}"
+        write_experiment(root / name, runs=2, frames=False)
+        points.append({"name": name, "values": {"perception.influence": v}, "experiment": f"{name}/quick"})
+    (root / "sweep.json").write_text(json.dumps({"scenario": "quick", "keys": ["perception.influence"], "runs": 2,
+                                                 "points": points}))
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "index.html").write_text("my own page")
+    one_line_refusal(grc("report", root, "--out", out), str(out / "index.html"), "--force")
+    assert [p.name for p in out.iterdir()] == ["index.html"] and (out / "index.html").read_text() == "my own page"
+    r = grc("report", root, "--out", out, "--force")
+    assert r.exit_code == 0, r.output
+    assert (out / "sweep.csv").is_file() and "sweep" in (out / "index.html").read_text()
+    assert grc("report", root).exit_code == 0 and grc("report", root).exit_code == 0  # <root>/report: regenerated
+    assert not [p for p in tmp_path.rglob(".*.writing")]
