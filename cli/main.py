@@ -28,8 +28,11 @@ class OneLineUsageError(click.ClickException):
         click.echo(f"Error: {' '.join(self.format_message().split())}", err=True, file=file)
 
 
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2; before, no error
+
+
 def _one_line(err: click.UsageError) -> click.ClickException:
-    if isinstance(err, click.exceptions.NoArgsIsHelpError):  # `grc` alone: the help is the answer
+    if isinstance(err, _NO_ARGS_IS_HELP):  # `grc` alone: the help is the answer
         return err
     where = f"{err.ctx.command_path}: " if err.ctx is not None else ""  # which command, as click's Usage line said
     return OneLineUsageError(where + err.format_message())

@@ -300,8 +300,7 @@ def test_grc_alone_still_shows_the_help(tmp_path):
     assert "Commands:" in r.output and "run" in r.output
     p = subprocess.run([sys.executable, "-m", "grc", "run", "--bogus"], capture_output=True, text=True, cwd=tmp_path)
     assert p.returncode == 2 and p.stdout == ""
-    assert p.stderr.splitlines() == ["Error: grc run: No such option '--bogus'. (Did you mean one of: '--out', "
-                                     "'--runs'?)"]
+    assert len(p.stderr.splitlines()) == 1 and p.stderr.startswith("Error: grc run: No such option '--bogus'")
 
 
 # ---------------------------------------------------------------- 6: --scheduler without --executor dask
