@@ -1,6 +1,6 @@
 """Writing a report folder whole or not at all, and never over a user's files unasked.
 
-A report is written into a hidden temporary folder beside its target
+A report is written into a hidden temporary folder in or beside its target
 (``.<name>.XXXX.writing``); only when every file is written is it moved into place: renamed
 as a whole when the target does not exist yet, else file by file (``os.replace``, atomic
 per file), so a failure half-way (a figure that cannot be drawn, a full disk, Ctrl-C)
@@ -58,12 +58,14 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
     Yields
     ------
     Path
-        The temporary folder (beside ``out``, on the same filesystem); removed afterwards.
+        The temporary folder (inside ``out`` if it exists, else beside it: on the same
+        filesystem); removed afterwards.
     """
     out = Path(out)
+    home = out if out.is_dir() else out.parent  # inside an existing folder: its parent may be read-only
     try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".writing", dir=out.parent))
+        home.mkdir(parents=True, exist_ok=True)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".writing", dir=home))
     except OSError as err:
         raise ReportInputError(f"{out}: cannot create the report folder: {err.strerror or err}") from None
     try:
