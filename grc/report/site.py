@@ -108,7 +108,7 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
     for fmt in formats:
         if fmt not in FORMATS:
             raise ReportInputError(f"unknown figure format {fmt!r}; use {', '.join(FORMATS)}")
-    replace = force or out is None or _same_path(out, exp.logdir / "report")
+    replace = force or out is None  # the default folder is grc's own; one the user named is theirs
     out = Path(out) if out is not None else exp.logdir / "report"
     if not replace:
         refuse_existing(out)  # before drawing anything; the full check runs when the files are known
@@ -155,10 +155,6 @@ def write_report(logdir: str | os.PathLike[str] | Experiment, out: str | os.Path
         files, figure_files = _write_files(stage, exp, colors, scenario, frames, formats, table, claims,
                                            intervals, notes)
     return ReportResult(out, [out / f.name for f in files], table, notes, claims, intervals, warnings)
-
-
-def _same_path(a: str | os.PathLike[str], b: Path) -> bool:
-    return os.path.abspath(a) == os.path.abspath(b)
 
 
 def _write_files(out: Path, exp: Experiment, colors, scenario, frames, formats, table, claims, intervals,

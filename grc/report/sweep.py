@@ -368,8 +368,8 @@ def write_sweep_report(root: str | os.PathLike[str], out: str | os.PathLike[str]
         overwrite (nothing written).
     """
     sweep = read_sweep(root)
-    replace = force or out is None or os.path.abspath(out) == os.path.abspath(sweep.root / "report")
-    if not replace and out is not None:
+    replace = force or out is None  # the default folder is grc's own; one the user named is theirs
+    if not replace:
         refuse_existing(out)
     warnings: list[str] = []
     table, colors = sweep_table(sweep, warnings)
