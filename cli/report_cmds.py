@@ -7,6 +7,7 @@ status by the group. Heavy imports (pandas, matplotlib) happen inside the comman
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
@@ -27,7 +28,9 @@ def _formats(ctx: click.Context, param: click.Parameter, value: str) -> tuple[st
               help="Output folder (default: LOGDIR/report).")
 @click.option("--format", "formats", default="png", show_default=True, callback=_formats, metavar="FMT[,FMT]",
               help="Figure formats: a comma list of png, svg, pdf.")
-def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> None:
+@click.option("--force", is_flag=True, help="Replace the files of a report already in --out (the default "
+              "LOGDIR/report is always regenerated).")
+def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...], force: bool) -> None:
     """Write the paper's figures and a summary table for the logs in LOGDIR.
 
     LOGDIR is an experiment folder (holding <controller>/run-NNN.mcap, e.g. logs/paper)
@@ -40,15 +43,18 @@ def report(logdir: Path | None, out: Path | None, formats: tuple[str, ...]) -> N
     """
     from grc import report as grc_report
     from grc.report import sweep as grc_sweep
+    from grc.report.staging import refuse_existing
 
+    if out is not None and not force:
+        refuse_existing(out)  # before reading any log: an existing report is quick to say
     if grc_sweep.is_sweep(logdir):
-        swept = grc_sweep.write_sweep_report(logdir, out, formats)
+        swept = grc_sweep.write_sweep_report(logdir, out, formats, force=force)
         click.echo(grc_sweep.terminal_sweep(swept.table, grc_sweep.read_sweep(logdir).keys))
         click.echo(f"sweep report: {len(swept.files)} files -> {swept.index}", err=True)
         _warn_exit(swept.warnings)
         return
     exp = grc_report.load(logdir)
-    result = grc_report.write_report(exp, out, formats)
+    result = grc_report.write_report(exp, out, formats, force=force)
     for note in result.notes:
         if note not in result.warnings:
             click.echo(f"note: {note}", err=True)
@@ -70,14 +76,22 @@ def _warn_exit(warnings: list[str]) -> None:
     click.get_current_context().exit(1)
 
 
+def _tolerance(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+    """A tolerance is a finite number >= 0: ``nan`` would fail every statistic (and call
+    equal costs moved), ``inf`` would pass any change."""
+    if value is not None and not (math.isfinite(value) and value >= 0):
+        raise click.BadParameter(f"{value!r} is not a finite number >= 0")
+    return value
+
+
 @click.command()
 @click.argument("logdir", type=click.Path(path_type=Path))
 @click.option("--baseline", "baseline_file", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Baseline JSON file (written by --update).")
-@click.option("--rtol", type=click.FloatRange(min=0), default=None,
-              help="Relative tolerance on costs [default: 0.05].")
-@click.option("--atol", type=click.FloatRange(min=0), default=None,
-              help="Absolute tolerance on costs, mm^2 [default: 5].")
+@click.option("--rtol", type=float, default=None, callback=_tolerance,
+              help="Relative tolerance on costs, a finite number >= 0 [default: 0.05].")
+@click.option("--atol", type=float, default=None, callback=_tolerance,
+              help="Absolute tolerance on costs, mm^2, a finite number >= 0 [default: 5].")
 @click.option("--update", is_flag=True, help="Write the baseline from LOGDIR instead of checking.")
 def check(logdir: Path, baseline_file: Path, rtol: float | None, atol: float | None, update: bool) -> None:
     """Compare the logged costs in LOGDIR with a baseline; exit 1 if anything moved.
