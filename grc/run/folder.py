@@ -12,6 +12,7 @@ options so the resumed experiment is the one that was started).
 from __future__ import annotations
 
 import errno
+import fcntl
 import functools
 import json
 import os
@@ -149,17 +150,24 @@ class Holder:
 
 
 class Lock:
-    """An exclusive writer's lock on a folder: ``<folder>/grc.lock`` holding ``PID HOST
-    START`` (``Holder``: START is the process's start time from ``/proc``).
+    """An exclusive writer's lock on a folder: ``<folder>/grc.lock``. Use as a context
+    manager.
 
-    A second writer is refused with ``BusyError`` naming the PID; a lock whose holder is
-    gone from this host (a SIGKILL), or whose PID now belongs to another process (reused
-    after a crash or a reboot), is taken over. Use as a context manager.
+    The lock is the kernel's ``flock`` on that file. The kernel drops it when its holder
+    dies, however it dies, and two writers can never both take it: there is no window
+    between looking at the lock and taking it. The file's text, ``PID HOST START``
+    (``Holder``), names the holder in the refusal (``BusyError``). A file left by a
+    writer that does not ``flock`` (grc before 0.2) still counts while its holder runs
+    (``Holder.gone``: same PID and start time); it is judged under the ``flock``, so two
+    writers cannot both take it over. On a filesystem without ``flock`` (some network and
+    FUSE mounts) the lock is the file itself, created exclusively, and a left-over one is
+    judged the same way.
     """
 
     def __init__(self, folder: Path):
         self.path = Path(folder) / LOCK_NAME
         self.held = False
+        self._fd: int | None = None
 
     def _owner(self) -> Holder | None:
         try:
@@ -167,7 +175,50 @@ class Lock:
         except (OSError, ValueError, UnicodeDecodeError):
             return None
 
+    def _busy(self, holder: Holder | None) -> BusyError:
+        if holder is None:
+            return BusyError(f"{self.path.parent} is being written by another grc process; wait for it to finish")
+        where = "" if holder.host == socket.gethostname() else f" on {holder.host}"
+        return BusyError(f"{self.path.parent} is being written by grc PID {holder.pid}{where}; wait for it to "
+                         f"finish (or remove {self.path} if that process is gone)")
+
     def acquire(self) -> "Lock":
+        for _ in range(5):
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as e:
+                raise output_error(e, self.path) from None
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise self._busy(self._owner()) from None
+            except OSError:  # no flock on this filesystem
+                os.close(fd)
+                return self._acquire_exclusive()
+            try:
+                if os.fstat(fd).st_ino != os.stat(self.path).st_ino:
+                    raise FileNotFoundError  # released (unlinked) between our open and our flock
+                left = _read_holder(fd)
+                if left is not None and left.pid != os.getpid() and not left.gone():
+                    raise self._busy(left)  # a live writer that does not flock
+                os.ftruncate(fd, 0)
+                os.pwrite(fd, Holder.me().line().encode(), 0)
+            except FileNotFoundError:
+                os.close(fd)
+                continue
+            except BusyError:
+                os.close(fd)
+                raise
+            except OSError as e:
+                os.close(fd)
+                raise output_error(e, self.path) from None
+            self._fd, self.held = fd, True
+            return self
+        raise BusyError(f"{self.path}: could not take the lock (contended)")
+
+    def _acquire_exclusive(self) -> "Lock":
+        """The lock without ``flock``: the file created exclusively, with its text."""
         me = Holder.me().line()
         for _ in range(5):
             try:
@@ -175,9 +226,7 @@ class Lock:
             except FileExistsError:
                 holder = self._owner()
                 if holder is not None and not holder.gone():
-                    where = "" if holder.host == socket.gethostname() else f" on {holder.host}"
-                    raise BusyError(f"{self.path.parent} is being written by grc PID {holder.pid}{where}; wait for "
-                                    f"it to finish (or remove {self.path} if that process is gone)") from None
+                    raise self._busy(holder) from None
                 try:  # stale (its process is gone or is another one) or unreadable half-written: take it over
                     self.path.unlink()
                 except FileNotFoundError:
@@ -194,12 +243,21 @@ class Lock:
         raise BusyError(f"{self.path}: could not take the lock (contended)")
 
     def release(self) -> None:
-        owner = self._owner()
-        if self.held and owner is not None and owner.pid == os.getpid():
+        if self._fd is not None:  # unlinked while still held, so no one takes a file about to vanish
             try:
-                self.path.unlink()
+                if os.fstat(self._fd).st_ino == os.stat(self.path).st_ino:
+                    self.path.unlink()
             except OSError:
                 pass
+            os.close(self._fd)
+            self._fd = None
+        elif self.held:
+            owner = self._owner()
+            if owner is not None and owner.pid == os.getpid():
+                try:
+                    self.path.unlink()
+                except OSError:
+                    pass
         self.held = False
 
     def __enter__(self) -> "Lock":
@@ -207,6 +265,14 @@ class Lock:
 
     def __exit__(self, *exc) -> None:
         self.release()
+
+
+def _read_holder(fd: int) -> Holder | None:
+    """The holder a lock file names, or None for an empty or unreadable one."""
+    try:
+        return Holder.parse(os.pread(fd, 4096, 0).decode("utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
 
 
 # ---------------------------------------------------------------- the options it was started with
