@@ -157,7 +157,7 @@ class Lock:
     dies, however it dies, and two writers can never both take it: there is no window
     between looking at the lock and taking it. The file's text, ``PID HOST START``
     (``Holder``), names the holder in the refusal (``BusyError``). A file left by a
-    writer that does not ``flock`` (grc before 0.2) still counts while its holder runs
+    writer that does not ``flock`` (an older grc) still counts while its holder runs
     (``Holder.gone``: same PID and start time); it is judged under the ``flock``, so two
     writers cannot both take it over. On a filesystem without ``flock`` (some network and
     FUSE mounts) the lock is the file itself, created exclusively, and a left-over one is
