@@ -16,6 +16,7 @@ from grc.backends import load_scenario as load
 from grc.backends import make_backend
 from grc.backends.check import check_backend
 from grc.backends.sim.backend import SimBackend
+from grc.backends.sim.xpbd.mesh import signed_area
 from grc.backends.sim.xpbd_foam import foam_material
 from grc.cli.main import main
 from grc.core.errors import BackendError
@@ -225,11 +226,51 @@ def test_camera_cost_follows_the_foam_per_state():
     assert np.corrcoef(cam, pen)[0, 1] >= 0.6  # measured 0.68: carried foam is not compressed
 
 
-@pytest.mark.xfail(strict=True, reason="no self-contact: the outline folds over itself where foam is carried "
-                   "ahead of the robot's flat front; the shoelace area counts the fold twice, the camera once")
-def test_camera_versus_truth_correlation_reaches_099():
-    cam, compressed, _ = camera_and_truth(load(QUICK), CORRELATION_PATH)
-    assert np.corrcoef(cam, compressed)[0, 1] >= 0.99
+def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Sutherland-Hodgman: the part of ``polygon (k, 2)`` inside the box ``[lo, hi]`` (a
+    convex window, so a concave polygon clips correctly by area)."""
+    out = np.asarray(polygon, float)
+    for d in (0, 1):
+        for sign, limit in ((1.0, lo[d]), (-1.0, hi[d])):
+            if not len(out):
+                return out
+            points, out = out, []
+            for p, q in zip(points, np.roll(points, -1, axis=0)):
+                p_in, q_in = sign * (p[d] - limit) >= 0, sign * (q[d] - limit) >= 0
+                if p_in:
+                    out.append(p)
+                if p_in != q_in:
+                    out.append(p + (limit - p[d]) / (q[d] - p[d]) * (q - p))
+            out = np.array(out).reshape(-1, 2)
+    return out
+
+
+def test_camera_versus_the_foam_in_view_reaches_099():
+    """The camera measures the foam it sees: per state its cost correlates >= 0.99 with
+    the area lost inside the image (the blocks' outlines clipped to the map; measured
+    0.999). Against ``compressed_mm2``, which also counts foam outside the image, only
+    0.86: the glue (``Material.glue`` = 1) lets block L, whose rest outline reaches the
+    map's edge, shift as a whole up to 18 mm past it, where no camera pixel sees it.
+    (Not a fold: the outlines do not cross themselves on this path.)"""
+    scenario = load(QUICK)
+    backend = SimBackend(scenario, model="xpbd")
+    colour = np.array(scenario.camera.foam_bgr)
+    foam = lambda image: int((np.abs(image.astype(np.int32) - colour).sum(axis=2) < 40).sum())  # noqa: E731
+    engine = backend._engine.foam
+    lo, hi = np.zeros(2), np.array([scenario.real.width, scenario.real.height]) * 1e3
+    in_view = lambda x: sum(signed_area(clip_to_box(x[loop], lo, hi)) for loop in engine.boundary_loops)  # noqa: E731
+    reference, area0 = foam(backend.reset(3).image), in_view(engine.rest)
+    cam, seen, compressed = [], [], []
+    for state in CORRELATION_PATH:
+        backend.move_to(state)
+        frame = backend.capture()
+        cam.append(reference - foam(frame.image))
+        seen.append(area0 - in_view(engine.positions()))
+        compressed.append(frame.truth["compressed_mm2"])
+    assert max(seen) > 300  # it dented
+    assert np.corrcoef(cam, seen)[0, 1] >= 0.99
+    assert np.corrcoef(cam, compressed)[0, 1] < 0.95  # the off-image foam, as the docstring says
+    assert engine.positions()[engine.boundary_loops[0], 0].min() < -5.0  # block L past the map's edge (x = 0)
 
 
 def test_energy_does_not_grow_at_rest():

@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
+from grc.backends.sim.xpbd import contact
 from grc.backends.sim.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
 from grc.core.errors import BackendError
 
@@ -42,6 +43,27 @@ def block_overlap(engine: XpbdFoam) -> float:
                 ins = inside(oa, ob)
                 if ins.any():
                     worst = max(worst, float(boundary_distance(oa[ins], ob).max()))
+    return worst
+
+
+def self_overlap(engine: XpbdFoam) -> float:
+    """Deepest boundary vertex inside a triangle of its own block that is not one of its
+    own (the surface folded over itself), mm: its distance to the nearest boundary edge
+    not its own; 0 if none."""
+    x, worst = engine.positions(), 0.0
+    for b, loop in enumerate(engine.boundary_loops):
+        tris = engine.triangles[engine.mesh.tri_block == b]
+        a, c, d = x[tris[:, 0]], x[tris[:, 1]], x[tris[:, 2]]
+        for k, i in enumerate(loop):
+            p = x[i]
+            cross = lambda u, v: (v[:, 0] - u[:, 0]) * (p[1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (p[0] - u[:, 0])  # noqa: E731
+            foreign = ~np.any(tris == i, axis=1) & (cross(a, c) > 0) & (cross(c, d) > 0) & (cross(d, a) > 0)
+            if foreign.any():
+                # The outline without vertex i's two edges: the polyline from loop[k + 1] round to loop[k - 1].
+                rest_of_loop = x[np.roll(loop, -(k + 1))[:-1]]
+                e0, e1 = rest_of_loop[:-1], rest_of_loop[1:]
+                t = np.clip(np.einsum("kd,kd->k", p - e0, e1 - e0) / np.einsum("kd,kd->k", e1 - e0, e1 - e0), 0, 1)
+                worst = max(worst, float(np.linalg.norm(e0 + t[:, None] * (e1 - e0) - p, axis=1).min()))
     return worst
 
 
@@ -83,6 +105,10 @@ def test_mesh_fills_the_polygon_with_ccw_triangles(w, h, jitter):
     used = np.zeros(len(m.rest), dtype=bool)
     used[m.triangles.ravel()] = True
     assert used.all()
+    # The skin: per boundary edge loop[j] -> loop[j + 1], the mesh triangle on it (a, b, c).
+    assert m.skin[:, :2].tolist() == np.stack([m.loop, np.roll(m.loop, -1)], axis=1).tolist()
+    triangles = {tuple(np.roll(t, r).tolist()) for t in m.triangles for r in range(3)}
+    assert all(tuple(row) in triangles for row in m.skin.tolist())
 
 
 def test_mesh_of_a_concave_block_keeps_triangles_inside():
@@ -176,20 +202,25 @@ def test_a_corner_cannot_slip_between_surface_vertices(depth):
     assert_sound(engine)
 
 
-@pytest.fixture(scope="module")
-def gap_run():
-    """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks."""
+def drag_through_gap(settings: XpbdSettings = XpbdSettings()) -> tuple[list[dict], float]:
+    """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks:
+    per move the soundness figures, then the residual once settled."""
     a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
-    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT)
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings)
     engine.reset(np.array([15.0, -70.0, 0.0]))  # the L centred on the gap, below the blocks
     rows = []
     for y in np.arange(-65.0, 155.0, 5.0):
         engine.move(np.array([15.0, y]), 0.0, 1)
         rows.append({"y": y, "min_area": float(engine.signed_areas().min()), "penetration": penetration(engine),
                      "overlap": block_overlap(engine), "area": engine.displaced_area(),
-                     "finite": bool(np.all(np.isfinite(engine.positions())))})
+                     "self_overlap": self_overlap(engine), "finite": bool(np.all(np.isfinite(engine.positions())))})
     engine.settle(400)
     return rows, residual(engine)
+
+
+@pytest.fixture(scope="module")
+def gap_run():
+    return drag_through_gap()
 
 
 def test_gap_drag_survives(gap_run):
@@ -205,6 +236,52 @@ def test_gap_drag_survives(gap_run):
 def test_gap_recovers(gap_run):
     _, left = gap_run
     assert left < 1.0
+
+
+def test_self_contact_keeps_the_surface_from_folding_into_its_block(gap_run):
+    """Without self-contact the gap drag folds boundary vertices up to 3.6 mm into their
+    own block (8 of 44 moves); with it, less deep and fewer. Not to zero: a vertex can
+    cross a skin triangle crushed thin in one iteration and is then not tested (2.7 mm,
+    5 of 44 moves, measured)."""
+    rows, _ = gap_run
+    off, _ = drag_through_gap(XpbdSettings(self_contact=False))
+    on_depth, off_depth = max(r["self_overlap"] for r in rows), max(r["self_overlap"] for r in off)
+    assert off_depth > 1.0  # the fold is real without it
+    assert on_depth < 0.8 * off_depth
+    assert sum(r["self_overlap"] > 0 for r in rows) < sum(r["self_overlap"] > 0 for r in off)
+
+
+def test_self_contact_pushes_a_folded_vertex_back_out():
+    """A boundary vertex planted inside the skin triangle of a boundary edge three edges
+    away (3.3 mm deep) is pushed most of the way back out by one pass (its own stretched
+    triangles then hold other boundary vertices, which push back: iterations finish it);
+    at rest nothing is touched."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    mesh = engine.mesh
+    blocks = np.array([0])
+    x = engine.rest.copy()
+    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks) == 0
+    assert np.array_equal(x, engine.rest)
+    i, (a, b, c) = mesh.loops[0][3], mesh.skin[6]
+    x[i] = (x[a] + x[b] + x[c]) / 3.0
+    engine._x = x
+    before = self_overlap(engine)
+    assert before > 3.0
+    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks) >= 1
+    assert np.all(np.isfinite(x))
+    assert self_overlap(engine) < 0.2 * before
+
+
+@FEW
+@given(jitter=st.floats(0.0, 2.0), seed=st.integers(0, 2**16))
+def test_self_contact_leaves_an_unfolded_block_alone(jitter, seed):
+    """Every vertex moved up to 2 mm (a fifth of an element: nothing folds): no correction."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    x = engine.rest + np.random.default_rng(seed).uniform(-jitter, jitter, engine.rest.shape)
+    before = x.copy()
+    mesh = engine.mesh
+    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, np.array([0])) == 0
+    assert np.array_equal(x, before)
 
 
 @FEW

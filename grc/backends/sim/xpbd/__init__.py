@@ -37,7 +37,10 @@ The model
   motion (translation and rotation); the robot's convex corners push the nearest
   boundary edge of a block they enter (within 6 mm, under half an element), so a corner
   cannot slip between surface vertices; boundary vertices of one block inside another
-  are pushed out through the nearest edge (squeezed neighbours touch).
+  are pushed out through the nearest edge (squeezed neighbours touch); a boundary
+  vertex inside one of its own block's skin triangles (the triangle on a boundary
+  edge) is pushed back out through that edge (self-contact: the surface does not fold
+  through itself).
 - The glue (``FoamMaterial.glue``): the real blocks are glued to an acrylic sheet, so
   they compress but do not shift, and spring back. Each vertex has a zero-length
   tether to its rest position, a foundation of stiffness ``glue * mu / H`` per mm^2 of
@@ -67,14 +70,19 @@ The model
 
 Limits
 ------
-- No self-contact: a block can fold over itself. Seen as boundary vertices up to 2.3 mm
-  inside their own block's triangles where the surface wraps a robot corner (the 10 mm
-  gap drag; it heals), and once in 40 random walks through that gap with the robot
-  turned up to 0.3 rad and 10 mm off centre as a fold that stayed (64 mm, 1.7 J).
-  Triangles can invert transiently there, healed within 5 substeps. Tried and left
-  out: pushing boundary vertices out of their own block's triangles once per substep
-  cut the gap's surface overlap to 0.16 mm but did not undo that fold, and made the
-  paper path 60 % slower (0.25 -> 0.40 s).
+- Self-contact tests boundary vertices against the skin triangles only: a vertex that
+  crosses a skin triangle crushed thin within one iteration is not caught. In the 10 mm
+  gap drag boundary vertices still end up to 2.7 mm inside their own block (5 of 44
+  moves; 3.6 mm and 8 of 44 without self-contact), and in 40 random walks through that
+  gap 158 of 1,800 moves had an outline crossing itself (274 without), all slivers
+  between edges two apart (an accordion); every walk recovered. It costs about 10 %.
+- The glue (``glue = 1``) lets a block shift as a whole: pushed 23 mm at its side,
+  block L of the quick scenario moves up to 18 mm at its far side, past the map's edge,
+  where the camera does not see it (camera vs ``compressed_mm2`` 0.86 on that path,
+  0.999 against the foam in view). ``glue = 3`` (the thin-layer foundation, which is
+  the softest a base-glued layer can be, see ``FoamMaterial``) gives 0.976 there but
+  folds the 10 mm gap drag (34 mm left, inverted triangles); 2 leaves a triangle
+  inverted in passing.
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
   the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
   tuck under).

@@ -8,6 +8,12 @@
 - Robot convex corners vs block boundary edges: a corner inside a block, within
   ``depth`` of its outline, pushes the nearest boundary edge out of the way, so a
   corner cannot slip between two surface vertices (vertex tests alone would miss it).
+- Self-contact: a boundary vertex inside one of its own block's skin triangles (the
+  triangle on a boundary edge, not one of its own) has passed through that edge (the
+  surface folding over itself where it wraps a robot corner, or where foam carried
+  ahead of a flat front tucks under): it is pushed back out through the edge, shared by
+  inverse mass like block-block contact. Checked every iteration, while a vertex moves
+  well under a skin triangle's depth per iteration, so no crossing is missed.
 - Table friction: kinetic Coulomb friction of each vertex with the table, on the
   velocity after each substep (see the package docstring for why it is small).
 - Block vs block: a boundary vertex of one block inside another block's outline is
@@ -241,6 +247,58 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
                 x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
                 x[ib, 0] -= w[ib] * t * g * nx
                 x[ib, 1] -= w[ib] * t * g * ny
+
+
+@numba.njit(cache=True)
+def self_contact(x, w, loop_ptr, loop_idx, skin, blocks):
+    """Self-contact of each of ``blocks`` (module docstring): every boundary vertex
+    against its block's ``skin`` triangles ``(a, b, c)`` (rows ``loop_ptr[b]:loop_ptr[b +
+    1]``, ``a -> b`` the boundary edge); a vertex inside one is pushed out through
+    ``a -> b`` to ``SKIN`` outside it. Returns the number of corrections."""
+    fixed = 0
+    for m in range(blocks.shape[0]):
+        blk = blocks[m]
+        s0, s1 = loop_ptr[blk], loop_ptr[blk + 1]
+        for k in range(s0, s1):
+            i = loop_idx[k]
+            if w[i] == 0.0:
+                continue
+            px, py = x[i, 0], x[i, 1]
+            for e in range(s0, s1):
+                ia, ib, ic = skin[e, 0], skin[e, 1], skin[e, 2]
+                if i == ia or i == ib or i == ic:
+                    continue
+                ax, ay, bx, by, cx, cy = x[ia, 0], x[ia, 1], x[ib, 0], x[ib, 1], x[ic, 0], x[ic, 1]
+                if (px < min(ax, bx, cx) or px > max(ax, bx, cx) or py < min(ay, by, cy)
+                        or py > max(ay, by, cy)):
+                    continue
+                # Inside the counter-clockwise triangle: left of all three edges.
+                ex, ey = bx - ax, by - ay
+                if ex * (py - ay) - ey * (px - ax) <= 0.0:
+                    continue
+                if (cx - bx) * (py - by) - (cy - by) * (px - bx) <= 0.0:
+                    continue
+                if (ax - cx) * (py - cy) - (ay - cy) * (px - cx) <= 0.0:
+                    continue
+                le = math.sqrt(ex * ex + ey * ey)
+                if le <= 0.0:
+                    continue
+                nx, ny = ey / le, -ex / le  # outward
+                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / (le * le)))
+                s = nx * (px - ax - t * ex) + ny * (py - ay - t * ey) - SKIN  # < 0 inside
+                den = w[i] + w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
+                if den <= 0.0:
+                    continue
+                g = -s / den
+                x[i, 0] += w[i] * g * nx
+                x[i, 1] += w[i] * g * ny
+                x[ia, 0] -= w[ia] * (1.0 - t) * g * nx
+                x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
+                x[ib, 0] -= w[ib] * t * g * nx
+                x[ib, 1] -= w[ib] * t * g * ny
+                px, py = x[i, 0], x[i, 1]
+                fixed += 1
+    return fixed
 
 
 @numba.njit(cache=True)

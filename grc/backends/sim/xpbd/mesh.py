@@ -98,12 +98,15 @@ class BlockMesh:
 
     ``rest``: ``(n, 2)`` vertex rest positions. ``triangles``: ``(t, 3)`` vertex indices,
     counter-clockwise at rest. ``loop``: ``(k,)`` the boundary vertices in
-    counter-clockwise order (the first ``k`` rows of ``rest``).
+    counter-clockwise order (the first ``k`` rows of ``rest``). ``skin``: ``(k, 3)`` per
+    boundary edge ``loop[j] -> loop[j + 1]`` the triangle on it, as ``(a, b, c)`` with
+    ``a -> b`` that edge and ``c`` the third vertex (self-contact tests against these).
     """
 
     rest: np.ndarray
     triangles: np.ndarray
     loop: np.ndarray
+    skin: np.ndarray
 
 
 def mesh_block(polygon, spacing: float = 10.0) -> BlockMesh:
@@ -135,8 +138,7 @@ def mesh_block(polygon, spacing: float = 10.0) -> BlockMesh:
     flip = triangle_areas(rest, triangles) < 0
     triangles[flip] = triangles[flip][:, ::-1]
     loop = np.arange(len(outline))
-    _check_loop(loop, triangles)
-    return BlockMesh(rest=rest, triangles=triangles, loop=loop)
+    return BlockMesh(rest=rest, triangles=triangles, loop=loop, skin=_skin(loop, triangles))
 
 
 def _delaunay(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -161,15 +163,18 @@ def _delaunay(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.array(out, dtype=np.int64).reshape(-1, 3)
 
 
-def _check_loop(loop: np.ndarray, triangles: np.ndarray) -> None:
-    """Every boundary-loop edge must be a mesh edge (else the drawn outline would cut
-    through the mesh). Raises ``BackendError``."""
-    edges = set()
+def _skin(loop: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """The triangle on each boundary-loop edge, ``(k, 3)`` rows ``(a, b, c)`` (module
+    docstring of ``BlockMesh``). Every boundary-loop edge must be a mesh edge, or the
+    drawn outline would cut through the mesh: ``BackendError``."""
+    third = {}
     for a, b, c in triangles.tolist():
-        edges.update(((a, b), (b, c), (c, a)))
-    missing = [(int(a), int(b)) for a, b in zip(loop, np.roll(loop, -1)) if (a, b) not in edges]
+        third[(a, b)], third[(b, c)], third[(c, a)] = c, a, b
+    edges = [(int(a), int(b)) for a, b in zip(loop, np.roll(loop, -1))]
+    missing = [e for e in edges if e not in third]
     if missing:
         raise BackendError(f"xpbd mesh: {len(missing)} boundary edges are not mesh edges (first {missing[0]})")
+    return np.array([(a, b, third[(a, b)]) for a, b in edges], dtype=np.int64).reshape(-1, 3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,6 +197,7 @@ class Mesh:
     loop_idx: np.ndarray
     vertex_ptr: np.ndarray
     tri_ptr: np.ndarray
+    skin: np.ndarray
 
 
 def build_mesh(polygons, spacing: float = 10.0) -> Mesh:
@@ -216,4 +222,5 @@ def build_mesh(polygons, spacing: float = 10.0) -> Mesh:
         loop_idx=cat(list(loops), (0,), np.int64),
         vertex_ptr=vptr,
         tri_ptr=tptr,
+        skin=cat([m.skin + vptr[b] for b, m in enumerate(meshes)], (0, 3), np.int64),
     )

@@ -62,6 +62,8 @@ class XpbdSettings:
     robot whose vertices are all within this of rest (and slower than
     ``rest_tolerance`` per substep) is put exactly at rest and no longer simulated, mm.
     ``max_displacement``: a vertex further from rest than this stops the engine, mm.
+    ``self_contact``: keep each block's surface from passing through itself (off: only
+    to measure what it does).
     """
 
     spacing: float = 10.0
@@ -77,6 +79,7 @@ class XpbdSettings:
     active_margin: float = 5.0
     rest_tolerance: float = 0.05
     max_displacement: float = 200.0
+    self_contact: bool = True
 
 
 class XpbdFoam:
@@ -313,7 +316,7 @@ class XpbdFoam:
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
                      self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dv,
                      self._damping, verts, tris, blocks,
-                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, self.robot,
+                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
                      n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
                      len(self.polygons), force)
@@ -384,7 +387,7 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 
 @numba.njit(cache=True)
 def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dv, damping,
-             verts, tris, blocks, pairs, loop_ptr, loop_idx, robot_local, corners_local, pose0, pose1,
+             verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
              n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
     ``(x, y, theta)``, then ``n_settle`` with it still, over the active ``verts``,
@@ -431,6 +434,8 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
             cons.project_floor(x, w_free, tri, dminv, tris, j_min)
             _update_boxes(x, loop_ptr, loop_idx, blocks, box)
             contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
+            if self_contact:
+                contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks)
             contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth, pose, force,
                                   held)
             contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
