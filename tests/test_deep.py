@@ -295,3 +295,18 @@ def test_bad_xpbd_settings_are_refused(tmp_path, field, value):
     path = _scenario_file(tmp_path, QUICK, **{field: value})
     r = CliRunner().invoke(main, ["scenarios", "validate", str(path)])
     assert r.exit_code == 2 and field in r.output and "Traceback" not in r.output
+
+
+@pytest.mark.parametrize("max_speed", [0.005, 0.02, 0.1])
+def test_the_robot_moves_at_the_bounded_speed(max_speed):
+    """A 10 mm move takes at least 10 mm / max_speed (plus the settle substeps), and no
+    less than the 1 mm per 20 ms substep contact needs (50 mm/s)."""
+    backend = SimBackend(load(QUICK), model="xpbd", actuator_noise_std=STILL, max_speed=max_speed)
+    backend.reset(0)
+    x, y, theta = backend._engine.pose()
+    t0 = backend._t
+    backend.move_to([x / 1e3, y / 1e3 + 0.01, theta])
+    moving = backend._t - t0 - backend.settings.xpbd_settle_steps * backend.settings.xpbd_substep
+    assert moving >= 0.01 / max_speed - 1e-9
+    assert moving >= 0.01 / 0.05 - 1e-9
+    assert moving <= max(0.01 / max_speed, 0.2) + backend.dt + backend.settings.xpbd_substep

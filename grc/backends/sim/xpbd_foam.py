@@ -83,15 +83,18 @@ class XpbdEngine:
         ``world.deformable_blocks()`` order.
     body : (k, 2) array
         The robot's outline in its frame, counter-clockwise, mm.
+    dt : float
+        The sim backend's step, s: a move of ``steps`` takes at least ``steps * dt``.
     """
 
-    def __init__(self, settings: SimSettings, world, body: np.ndarray):
+    def __init__(self, settings: SimSettings, world, body: np.ndarray, dt: float = 0.0):
         blocks = world.deformable_blocks()
         self.names = tuple(b.name for b in blocks)
         polygons = [counter_clockwise(np.asarray(b.polygon, dtype=float) * MM_PER_M) for b in blocks]
         materials = [foam_material(world.material_of(b)) for b in blocks]
         self.settings = settings
         self.body = np.asarray(body, dtype=float)
+        self.dt = float(dt)
         self.foam = XpbdFoam(polygons, materials, self.body, xpbd_settings(settings))
         self._reach = float(np.max(np.linalg.norm(self.body, axis=1)))
 
@@ -110,10 +113,10 @@ class XpbdEngine:
         return self.foam.positions()
 
     def move(self, goal: np.ndarray, turn: float, steps: int) -> float:
-        """Drive to ``goal`` (mm) turning by ``turn`` (rad), settle, check; simulated s.
-        ``steps`` is the lattice's count and is not used: the engine substeps by
-        ``xpbd_max_travel``."""
-        t = self.foam.move(goal, turn, steps)
+        """Drive to ``goal`` (mm) turning by ``turn`` (rad) in at least ``steps * dt`` s
+        (the backend's bounded speed), settle, check; simulated s. The engine takes
+        more substeps when ``xpbd_max_travel`` asks for them."""
+        t = self.foam.move(goal, turn, steps, duration=steps * self.dt)
         self._check()
         return t
 
@@ -177,5 +180,5 @@ class XpbdEngine:
 
 def build_engine(x: EngineInputs) -> tuple[XpbdEngine, Mesh]:
     """The ``ENGINES["xpbd"]`` factory of ``grc.backends.sim.backend``."""
-    engine = XpbdEngine(x.settings, x.world, x.body)
+    engine = XpbdEngine(x.settings, x.world, x.body, x.dt)
     return engine, engine.mesh()

@@ -86,8 +86,9 @@ Limits
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
   the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
   tuck under).
-- ``move``'s ``steps`` is accepted and ignored: the robot moves at most ``max_travel``
-  (1 mm) per 20 ms substep, i.e. 50 mm/s, and the returned time follows from that.
+- The robot moves at most ``max_travel`` (1 mm) per 20 ms substep, 50 mm/s: a faster
+  ``max_speed`` (the default 0.1 m/s) takes the substeps it needs for contact, and the
+  simulated time follows from them; a slower one is honoured (``move``'s ``duration``).
 - The reaction after a move (5 settle substeps) is about 2 N below equilibrium at a
   10 mm full-width push (17.7 N against 19.6 N after 400 more substeps).
 

@@ -207,17 +207,21 @@ class XpbdFoam:
         """Vertex positions ``(n, 2)``, mm, in mesh order."""
         return self._x.copy()
 
-    def move(self, goal: np.ndarray, turn: float, steps: int = 1) -> float:
+    def move(self, goal: np.ndarray, turn: float, steps: int = 1, duration: float = 0.0) -> float:
         """Drive the robot in a straight line in ``(x, y, theta)`` to ``goal`` (mm) turned
-        by ``turn`` (rad), then settle. ``steps`` (the backend's step count) is accepted
-        for the contract; the substeps follow from ``max_travel``. Returns simulated s."""
+        by ``turn`` (rad), then settle. The move takes at least ``duration`` s (the
+        robot's bounded speed: the sim backend passes ``steps`` times its step) and as
+        many substeps as keep any robot point under ``max_travel`` per substep; so the
+        robot goes at most ``max_travel / dt`` (50 mm/s) and slower when ``duration``
+        says so. ``steps`` is the engine contract's and is not used. Returns simulated s."""
         s = self.settings
         start = self._pose.copy()
         end = np.array([float(goal[0]), float(goal[1]), start[2] + float(turn)])
-        if not np.all(np.isfinite(end)):
-            raise BackendError(f"xpbd: move needs a finite goal and turn, got {np.asarray(goal).tolist()!r}, {turn!r}")
+        if not np.all(np.isfinite(end)) or not math.isfinite(duration) or duration < 0.0:
+            raise BackendError(f"xpbd: move needs a finite goal, turn and duration >= 0, got "
+                               f"{np.asarray(goal).tolist()!r}, {turn!r}, {duration!r}")
         travel = max(float(np.hypot(*(end[:2] - start[:2]))), abs(float(turn)) * self._reach)
-        n_move = max(1, math.ceil(travel / s.max_travel - 1e-9))
+        n_move = max(1, math.ceil(travel / s.max_travel - 1e-9), math.ceil(duration / s.dt - 1e-9))
         t = self._run(start, end, n_move, s.settle_steps)
         self._pose = end
         return t
