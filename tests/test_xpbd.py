@@ -260,14 +260,14 @@ def test_self_contact_pushes_a_folded_vertex_back_out():
     mesh = engine.mesh
     blocks = np.array([0])
     x = engine.rest.copy()
-    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks) == 0
+    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks, 10.0) == 0
     assert np.array_equal(x, engine.rest)
     i, (a, b, c) = mesh.loops[0][3], mesh.skin[6]
     x[i] = (x[a] + x[b] + x[c]) / 3.0
     engine._x = x
     before = self_overlap(engine)
     assert before > 3.0
-    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks) >= 1
+    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks, 10.0) >= 1
     assert np.all(np.isfinite(x))
     assert self_overlap(engine) < 0.2 * before
 
@@ -280,7 +280,7 @@ def test_self_contact_leaves_an_unfolded_block_alone(jitter, seed):
     x = engine.rest + np.random.default_rng(seed).uniform(-jitter, jitter, engine.rest.shape)
     before = x.copy()
     mesh = engine.mesh
-    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, np.array([0])) == 0
+    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, np.array([0]), 10.0) == 0
     assert np.array_equal(x, before)
 
 

@@ -250,28 +250,66 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
 
 
 @numba.njit(cache=True)
-def self_contact(x, w, loop_ptr, loop_idx, skin, blocks):
+def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell):
     """Self-contact of each of ``blocks`` (module docstring): every boundary vertex
     against its block's ``skin`` triangles ``(a, b, c)`` (rows ``loop_ptr[b]:loop_ptr[b +
     1]``, ``a -> b`` the boundary edge); a vertex inside one is pushed out through
-    ``a -> b`` to ``SKIN`` outside it. Returns the number of corrections."""
+    ``a -> b`` to ``SKIN`` outside it. The triangles are binned per block in a grid of
+    ``cell`` mm (by their boxes), so each vertex tests only its cell's few. Returns the
+    number of corrections."""
     fixed = 0
     for m in range(blocks.shape[0]):
         blk = blocks[m]
         s0, s1 = loop_ptr[blk], loop_ptr[blk + 1]
+        n = s1 - s0
+        lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+        for k in range(s0, s1):
+            i = loop_idx[k]
+            lox, loy = min(lox, x[i, 0]), min(loy, x[i, 1])
+            hix, hiy = max(hix, x[i, 0]), max(hiy, x[i, 1])
+        for e in range(s0, s1):  # third vertices are interior or boundary: inside the loop's box
+            ic = skin[e, 2]
+            lox, loy = min(lox, x[ic, 0]), min(loy, x[ic, 1])
+            hix, hiy = max(hix, x[ic, 0]), max(hiy, x[ic, 1])
+        nx_c = min(64, int((hix - lox) / cell) + 1)
+        ny_c = min(64, int((hiy - loy) / cell) + 1)
+        cw, ch = (hix - lox) / nx_c + 1e-9, (hiy - loy) / ny_c + 1e-9
+        # Counting sort of the skin triangles into the cells their boxes cover.
+        boxes = np.empty((n, 4), dtype=np.int64)
+        count = np.zeros(nx_c * ny_c + 1, dtype=np.int64)
+        for e in range(n):
+            ia, ib, ic = skin[s0 + e, 0], skin[s0 + e, 1], skin[s0 + e, 2]
+            c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+            c1 = int((max(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+            r0 = int((min(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+            r1 = int((max(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+            boxes[e, 0], boxes[e, 1], boxes[e, 2], boxes[e, 3] = c0, min(c1, nx_c - 1), r0, min(r1, ny_c - 1)
+            for r in range(r0, boxes[e, 3] + 1):
+                for c in range(c0, boxes[e, 1] + 1):
+                    count[r * nx_c + c + 1] += 1
+        for q in range(nx_c * ny_c):
+            count[q + 1] += count[q]
+        fill = count[:-1].copy()
+        members = np.empty(count[-1], dtype=np.int64)
+        for e in range(n):
+            for r in range(boxes[e, 2], boxes[e, 3] + 1):
+                for c in range(boxes[e, 0], boxes[e, 1] + 1):
+                    members[fill[r * nx_c + c]] = s0 + e
+                    fill[r * nx_c + c] += 1
         for k in range(s0, s1):
             i = loop_idx[k]
             if w[i] == 0.0:
                 continue
             px, py = x[i, 0], x[i, 1]
-            for e in range(s0, s1):
+            c = min(nx_c - 1, max(0, int((px - lox) / cw)))
+            r = min(ny_c - 1, max(0, int((py - loy) / ch)))
+            q = r * nx_c + c
+            for j in range(count[q], count[q + 1]):
+                e = members[j]
                 ia, ib, ic = skin[e, 0], skin[e, 1], skin[e, 2]
                 if i == ia or i == ib or i == ic:
                     continue
                 ax, ay, bx, by, cx, cy = x[ia, 0], x[ia, 1], x[ib, 0], x[ib, 1], x[ic, 0], x[ic, 1]
-                if (px < min(ax, bx, cx) or px > max(ax, bx, cx) or py < min(ay, by, cy)
-                        or py > max(ay, by, cy)):
-                    continue
                 # Inside the counter-clockwise triangle: left of all three edges.
                 ex, ey = bx - ax, by - ay
                 if ex * (py - ay) - ey * (px - ax) <= 0.0:
