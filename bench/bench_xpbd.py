@@ -129,7 +129,7 @@ def stiffness_figures() -> None:
         strain = 0.01
         block = np.array([[0.0, 0.0], [w, 0.0], [w, length], [0.0, length]])
         plate = np.array([[-100.0, 0.0], [w + 100.0, 0.0], [w + 100.0, 30.0], [-100.0, 30.0]])
-        material = FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction)
+        material = FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction, table_friction=0.0)
         engine = XpbdFoam([block], material, plate)
         engine.pin(engine.rest[:, 1] < 1e-9)
         engine.reset(np.array([0.0, length, 0.0]))

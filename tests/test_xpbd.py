@@ -365,17 +365,44 @@ def test_plowing_carries_the_foam_ahead_of_a_flat_front():
     assert residual(engine) > 80.0  # plowed, not left in place
 
 
+def carried_by_a_flat_front(table_friction: float) -> tuple[float, float]:
+    """An unglued 120 x 120 mm block pushed 60 mm by the robot's flat 80 mm front: the
+    mean advance of its far end (rest y > 90 mm), mm, and the reaction, N."""
+    block = np.array([[-60.0, 0.0], [60.0, 0.0], [60.0, 120.0], [-60.0, 120.0]])
+    engine = XpbdFoam([block], FoamMaterial(glue=0.0, table_friction=table_friction), ROBOT)
+    engine.reset(np.array([-15.0, -20.0, np.pi]))  # front at y = 0 over x in [-40, 40]
+    for front in range(5, 65, 5):
+        engine.move(np.array([-15.0, -20.0 + front]), 0.0, 1)
+        assert_sound(engine)
+    far = engine.rest[:, 1] > 90.0
+    return float((engine.positions() - engine.rest)[far, 1].mean()), float(-engine.reaction_force()[1])
+
+
+def test_more_table_friction_carries_less_foam_ahead_of_a_flat_front():
+    """Unglued foam: the more table friction, the less of it is carried ahead and the
+    harder it pushes back (measured 27.8 / 21.5 / 0.25 mm, 60 / 67 / 94 N at mu 0 / 100 /
+    1000). On the foam's real weight (30 kg/m^3, 50 mm high: 0.05 N for a whole 80 x 80
+    mm block at mu = 0.5) friction moves nothing visible: 0.04 mm less carried."""
+    (c0, f0), (c1, f1), (c2, f2) = (carried_by_a_flat_front(mu) for mu in (0.0, 100.0, 1000.0))
+    assert c0 > c1 + 3.0 > c2 + 3.0
+    assert f0 < f1 < f2
+    real, _ = carried_by_a_flat_front(0.5)
+    assert 0.0 <= c0 - real < 0.1
+
+
 # --------------------------------------------------------------------------- physics
 
 
 def column_modulus(width: float, length: float, e_pa: float, nu: float, friction: float, strain: float = 0.01) -> float:
     """Compress a ``width x length`` block (no glue, its ``y = 0`` edge pinned) by
-    ``strain`` with a plate (the robot: a wide rectangle); settle; Pa from
+    ``strain`` with a plate (the robot: a wide rectangle), on a frictionless table; settle; Pa from
     ``force / (strain * width * height)``."""
     block = np.array([[0.0, 0.0], [width, 0.0], [width, length], [0.0, length]])
     plate = np.array([[-100.0, 0.0], [width + 100.0, 0.0], [width + 100.0, 30.0], [-100.0, 30.0]])
-    engine = XpbdFoam([block], FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction),
-                      plate)
+    # No table friction either: at 1 % strain a 10 kPa column carries 0.2 N, and static
+    # friction on its real weight can hold up to 0.05 N of that (uniaxial stress needs none).
+    material = FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction, table_friction=0.0)
+    engine = XpbdFoam([block], material, plate)
     engine.pin(engine.rest[:, 1] < 1e-9)
     engine.reset(np.array([0.0, length, 0.0]))
     engine.move(np.array([0.0, length * (1.0 - strain)]), 0.0, 1)

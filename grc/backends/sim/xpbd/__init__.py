@@ -53,14 +53,21 @@ The model
   (friction holds a dent where it is). With ``glue = 3`` the 10 mm gap test left 2
   triangles inverted and a dent of 19-31 mm that did not recover (the glue then
   is stronger than the elasticity that should unfold them: a guess, not analysed).
-- Table friction (``FoamMaterial.table_friction``): kinetic Coulomb friction with the
-  table on the foam's *real* weight (``density``, 30 kg/m^3), applied as a velocity
-  change of the mass-scaled vertices (0.003 mm/s per substep at ``mu = 0.5``). It is
-  physically tiny (0.05 N for a whole 80 x 80 mm block against tens of N of contact)
-  and cannot hold a dent (it only brakes motion), so it does not compete with the
-  glue; it matters only for unglued foam (``glue = 0``). Plowing, foam carried ahead of a flat front rather
-  than jumping round it, comes from contact inside every iteration with robot-foam
-  friction and the glue.
+- Table friction (``FoamMaterial.table_friction``): Coulomb friction with the table at
+  position level, static and kinetic, once per substep (in the last iteration, before
+  the contacts): a vertex's slip over the substep is cut by ``mu N h^2 / m``, the
+  displacement the friction force on its normal load ``N`` (the foam's *real* weight:
+  ``density`` 30 kg/m^3 times ``height``) gives its mass-scaled mass ``m``. So it
+  competes with the elastic forces as the real friction does: physically tiny (0.05 N
+  for a whole 80 x 80 mm block at ``mu = 0.5``, against 15-90 N of contact), it moves
+  nothing visible on glued or unglued foam (0.04 mm less carried in a 60 mm flat push);
+  only a coefficient hundreds of times larger shows it (test: mu 0 / 100 / 1000 carry
+  27.8 / 21.5 / 0.25 mm). What does hold pushed foam is the glue, and, while the robot
+  moves, the mass-scaled inertia with the velocity damping: they act as a drag against
+  the table frame (a free, unglued block pushed at 50 mm/s is held with 60 N at damping
+  0.1; flung ahead of the robot at damping 0). Plowing, foam carried ahead of a flat
+  front rather than jumping round it, comes from contact inside every iteration with
+  robot-foam friction and the glue.
 - Motion: per substep of ``h = 20 ms`` the robot moves at most 1 mm (any point, so
   turning counts), 3 iterations plus 2 untangling passes (floor and contact only);
   after each move 5 substeps with the robot still; velocity damping 0.1 per substep.

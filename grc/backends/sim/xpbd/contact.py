@@ -14,8 +14,9 @@
   ahead of a flat front tucks under): it is pushed back out through the edge, shared by
   inverse mass like block-block contact. Checked every iteration, while a vertex moves
   well under a skin triangle's depth per iteration, so no crossing is missed.
-- Table friction: kinetic Coulomb friction of each vertex with the table, on the
-  velocity after each substep (see the package docstring for why it is small).
+- Table friction: Coulomb friction of each vertex with the table at position level
+  (static and kinetic), in the last iteration before the contacts (so they keep the
+  last word); see the package docstring for why it is small.
 - Block vs block: a boundary vertex of one block inside another block's outline is
   pushed out through the nearest edge, the correction shared by inverse mass between
   the vertex and the edge's two vertices, so squeezed neighbours touch instead of
@@ -340,15 +341,22 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell):
 
 
 @numba.njit(cache=True)
-def table_friction(v, active, dv):
-    """Kinetic Coulomb friction with the table: each active vertex's speed (mm/s) drops
-    by ``dv[i]`` (``mu g h`` scaled to the simulated mass), at most to zero."""
+def table_friction(x, xp, w, active, limit):
+    """Coulomb friction with the table at position level (Macklin et al. 2014's
+    contact friction, the table as the contact): a vertex that moved less than
+    ``limit[i]`` (mm) over the substep is put back (static), one that moved more has
+    its slip cut by that much (kinetic). ``limit = mu N h^2 / m``: the friction force's
+    displacement over the substep, for the normal load ``N`` and the simulated mass
+    ``m`` of the vertex."""
     for k in range(active.shape[0]):
         i = active[k]
-        speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
-        keep = max(0.0, speed - dv[i]) / speed if speed > 0.0 else 0.0
-        v[i, 0] *= keep
-        v[i, 1] *= keep
+        if w[i] == 0.0 or limit[i] <= 0.0:
+            continue
+        dx, dy = x[i, 0] - xp[i, 0], x[i, 1] - xp[i, 1]
+        slip = math.sqrt(dx * dx + dy * dy)
+        keep = max(0.0, slip - limit[i]) / slip if slip > 0.0 else 0.0
+        x[i, 0] = xp[i, 0] + keep * dx
+        x[i, 1] = xp[i, 1] + keep * dy
 
 
 def convex_corners(polygon: np.ndarray) -> np.ndarray:

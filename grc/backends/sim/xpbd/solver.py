@@ -29,8 +29,7 @@ class FoamMaterial:
     ``youngs_modulus``: E, Pa (30 kPa: the soft polyurethane foam of the test bed).
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
-    Coulomb coefficient foam-table (on the simulated, mass-scaled weight; a drag that
-    stops free sliding, see the package docstring). ``glue``: the glue's foundation
+    Coulomb coefficient foam-table, on the real weight (``density``; package docstring). ``glue``: the glue's foundation
     stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
     not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
     force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
@@ -178,10 +177,11 @@ class XpbdFoam:
         self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
         self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
         self._friction = vb[:, 5].copy()
-        # Coulomb friction on the real weight, as a velocity change per substep of the
-        # mass-scaled vertex: mu g h (rho_real / rho_sim).
+        # Coulomb friction on the real weight N = rho_real g height (vertex area), as the
+        # displacement its force gives the mass-scaled vertex over a substep:
+        # mu N h^2 / m = mu g h^2 (rho_real / rho_sim).
         rho_sim = (vb[:, 2] / (1.0 - vb[:, 3] ** 2)) * s.dt**2 / (s.kh**2 * s.spacing**2)
-        self._table_dv = vb[:, 6] * G_MM * s.dt * (1e-9 * vb[:, 8]) / rho_sim
+        self._table_dx = vb[:, 6] * G_MM * s.dt**2 * (1e-9 * vb[:, 8]) / rho_sim
         self._damping = vb[:, 4].copy()
 
     # ---------------------------------------------------------------- contract
@@ -318,7 +318,7 @@ class XpbdFoam:
             pairs = np.array([(a, b) for a in blocks for b in blocks if a < b and ov[a, b]], dtype=np.int64)
             force = np.zeros(3)
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
-                     self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dv,
+                     self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dx,
                      self._damping, verts, tris, blocks,
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
@@ -390,7 +390,7 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dv, damping,
+def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
              verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
              n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, cell, force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
@@ -436,6 +436,8 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
                 i = verts[k]
                 w_free[i] = 0.0 if held[i] else w[i]
             cons.project_floor(x, w_free, tri, dminv, tris, j_min)
+            if it == iterations + untangle - 1:
+                contact.table_friction(x, xp, w, verts, table_dx)
             _update_boxes(x, loop_ptr, loop_idx, blocks, box)
             contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
             if self_contact:
@@ -446,7 +448,6 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
         for k in range(verts.shape[0]):
             i = verts[k]
             v[i, 0], v[i, 1] = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
-        contact.table_friction(v, verts, table_dv)
         for k in range(verts.shape[0]):
             i = verts[k]
             v[i, 0] *= 1.0 - damping[i]
