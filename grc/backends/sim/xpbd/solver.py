@@ -29,8 +29,8 @@ class FoamMaterial:
     ``youngs_modulus``: E, Pa (30 kPa: the soft polyurethane foam of the test bed).
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
-    Coulomb coefficient foam-table, on the real weight (``density``; package docstring). ``glue``: the glue's foundation
-    stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
+    Coulomb coefficient foam-table, on the real weight (``density``; package
+    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
     not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
     force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
     """
