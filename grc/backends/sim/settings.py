@@ -42,14 +42,17 @@ class SimSettings:
     springs, contacts), the design card's choice. ``quasistatic``: the linearized lattice
     solved for equilibrium at each pose with frictionless contact; path-independent, so
     it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. ``xpbd``: a
-    crushable triangle-mesh foam (below) that survives what the lattices cannot (a 10 mm gap for
-    the 80 mm robot, 32.5 mm a side in scenarios/deep.yaml; 0 of 10 paper executions with
-    gap C1-C2 at 40 or 10 mm aborted, against 10 of 10 with pymunk). It is not the
-    default: on the paper scenario it reproduces the claims (cost vs open loop 0.81 zero-
-    step, 0.61 one-step, 0.83 damped; pymunk 0.68, 0.51, 0.71) but its camera cost tracks
-    the planner's overlap cost less closely (correlation 0.94 against pymunk's 0.99 on
-    the paper path) and its outlines can fold over themselves (no self-contact). pymunk's
-    lattice is crushed by one-sided penetrations along a wall well beyond 2 cm: open-loop
+    crushable triangle-mesh foam (below) that survives what the lattices cannot (a 10 mm
+    gap for the 80 mm robot, 32.5 mm a side in scenarios/deep.yaml: 40 of 40 executions complete;
+    0 of 10 paper executions with gap C1-C2 at 40 or 10 mm aborted, against 10 of 10 with
+    pymunk). It is not the default: on the paper scenario it reproduces claims 1, 2 and 4
+    (cost vs open loop 0.805 zero-step, 0.625 one-step, 0.826 damped; pymunk 0.689,
+    0.513, 0.714) but not 3 (one-step oscillates more than zero-step, +17.5 mm
+    [11.9, 23.4]; pymunk inconclusive); its camera cost follows the foam's
+    (``compressed_mm2``) with correlation 0.992 on the paper path (pymunk 0.998), 0.9985
+    on deep.yaml's, but 0.78-0.86 on the quick scenario's, where the glue lets block L
+    slide past the map's edge out of the camera's view (0.999 against the foam in view).
+    pymunk's lattice is crushed by one-sided penetrations along a wall well beyond 2 cm: open-loop
     runs of the paper scenario (2.5 cm in passage 3) complete at the defaults (15 of 15
     seeds) but not at 7.5 or 5 mm, nor with dt 7.5 ms (1 of 5 aborted) or without
     ``reseat`` (2 of 5 aborted). See bench/bench_sim.py.

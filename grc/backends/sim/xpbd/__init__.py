@@ -46,13 +46,16 @@ The model
   tether to its rest position, a foundation of stiffness ``glue * mu / H`` per mm^2 of
   footprint. Its scale: a layer of height ``H`` glued at its base and sheared with a
   free top has a parabolic displacement profile whose mean is held by ``3 mu / H`` per
-  unit area (the thin-layer limit); our blocks are not thin (80 mm wide, 50 mm high,
-  pushed over their full height), so the profile is flatter and the default is
-  ``glue = 1``: it adds 20-30 % to a full-width push at 10 mm and makes a dent
+  unit area (the thin-layer limit). That parabola is the least shear energy any
+  profile with a still base and a free top has for a given mean, so ``3 mu / H`` is
+  the *softest* foundation a base-glued block can have (a flatter profile, all the
+  shear near the base, is stiffer), not an upper bound. The default ``glue = 1`` is
+  softer than that: it adds 20-30 % to a full-width push at 10 mm and makes a dent
   recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
-  (friction holds a dent where it is). With ``glue = 3`` the 10 mm gap test left 2
-  triangles inverted and a dent of 19-31 mm that did not recover (the glue then
-  is stronger than the elasticity that should unfold them: a guess, not analysed).
+  (friction holds a dent where it is), but it lets a block shift as a whole (Limits).
+  With ``glue = 3`` (``2.5``) the 10 mm gap drag folds: triangles invert where the
+  robot's front corner drags the block's surface along its side, and 34 (21) mm stay
+  folded; 2 leaves one triangle inverted in passing, then recovers.
 - Table friction (``FoamMaterial.table_friction``): Coulomb friction with the table at
   position level, static and kinetic, once per substep (in the last iteration, before
   the contacts): a vertex's slip over the substep is cut by ``mu N h^2 / m``, the
