@@ -313,6 +313,36 @@ def test_a_wandering_turning_robot_in_the_gap_keeps_the_foam_sound(steps):
     assert residual(engine) < 1.0
 
 
+def random_gap_walk(seed: int, settings: XpbdSettings) -> float:
+    """45 random moves through the 10 mm gap, up to 10 mm off centre and turned up to
+    0.3 rad; then straight, out of the gap, settled. Returns the residual, mm."""
+    rng = np.random.default_rng(seed)
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings)
+    pose = np.array([15.0, -60.0, 0.0])
+    engine.reset(pose)
+    for _ in range(45):
+        goal = pose + [rng.uniform(-5, 5), rng.uniform(-1, 6), rng.uniform(-0.15, 0.15)]
+        goal[0], goal[2] = np.clip(goal[0], 5.0, 25.0), np.clip(goal[2], -0.3, 0.3)
+        engine.move(goal[:2], goal[2] - pose[2], 1)
+        pose = engine.pose()
+    while abs(pose[2]) > 1e-9:
+        engine.move(pose[:2], float(np.clip(-pose[2], -0.05, 0.05)), 1)
+        pose = engine.pose()
+    engine.move(np.array([15.0, pose[1]]), 0.0, 1)
+    for y in np.arange(pose[1] + 5.0, 200.0, 5.0):
+        engine.move(np.array([15.0, y]), 0.0, 1)
+    engine.settle(400)
+    return residual(engine)
+
+
+def test_self_contact_undoes_the_fold_a_random_walk_left():
+    """Of 120 such walks (seeds 1000-1119) one stayed folded without self-contact (seed
+    1091: 53 mm left, the outline crossing itself) and none with it."""
+    assert random_gap_walk(1091, XpbdSettings()) < 1.0
+    assert random_gap_walk(1091, XpbdSettings(self_contact=False)) > 10.0
+
+
 def test_squeezed_neighbours_touch_without_interpenetrating():
     """Pushing block A 60 mm sideways into its neighbour 10 mm away: A's far face
     reaches B and moves it; no boundary vertex ends inside the other block."""

@@ -83,9 +83,11 @@ Limits
 - Self-contact tests boundary vertices against the skin triangles only: a vertex that
   crosses a skin triangle crushed thin within one iteration is not caught. In the 10 mm
   gap drag boundary vertices still end up to 2.7 mm inside their own block (5 of 44
-  moves; 3.6 mm and 8 of 44 without self-contact), and in 40 random walks through that
-  gap 158 of 1,800 moves had an outline crossing itself (274 without), all slivers
-  between edges two apart (an accordion); every walk recovered. It costs about 10 %.
+  moves; 3.6 mm and 8 of 44 without self-contact); in 120 random walks through that gap
+  (10 mm off centre, turned up to 0.3 rad) 523 of 5,400 moves had an outline crossing
+  itself (886 without), slivers between edges two apart (an accordion), and every walk
+  recovered (without self-contact one stayed folded, 53 mm). It costs 6-20 % of the
+  paper path's physics.
 - The glue (``glue = 1``) lets a block shift as a whole: pushed 23 mm at its side,
   block L of the quick scenario moves up to 18 mm at its far side, past the map's edge,
   where the camera does not see it (camera vs ``compressed_mm2`` 0.86 on that path,
