@@ -273,6 +273,21 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     assert engine.positions()[engine.boundary_loops[0], 0].min() < -5.0  # block L past the map's edge (x = 0)
 
 
+@pytest.mark.parametrize("name", ["paper", "deep"])
+def test_camera_versus_truth_on_the_paper_and_deep_paths_reaches_099(name):
+    """The issue's criterion on the scenarios it is about: the planner's path open loop,
+    per state, camera cost against ``compressed_mm2`` (measured 0.992 paper, 0.9985
+    deep; pymunk 0.998 on paper). Their blocks at the map's edges barely shift out of
+    view there (against the foam in view: 0.998, 0.9997)."""
+    from grc.plan import plan_scenario
+
+    scenario = load(ROOT / "scenarios" / f"{name}.yaml")
+    states = np.asarray(plan_scenario(scenario).states, dtype=float)[1:]
+    cam, compressed, _ = camera_and_truth(scenario, states)
+    assert compressed.max() > 500
+    assert np.corrcoef(cam, compressed)[0, 1] >= 0.99
+
+
 def test_energy_does_not_grow_at_rest():
     backend = _push(load(QUICK), 20)
     foam = backend._engine.foam
