@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
+from grc.cli.main import main
 
 from grc.backends import load_scenario as load
 from grc.backends import make_backend
@@ -18,7 +19,6 @@ from grc.backends.check import check_backend
 from grc.backends.sim.backend import SimBackend
 from grc.backends.sim.xpbd.mesh import signed_area
 from grc.backends.sim.xpbd_foam import foam_material
-from grc.cli.main import main
 from grc.core.errors import BackendError
 from grc.core.world import Material
 from grc.logs import read_run, summaries
@@ -255,10 +255,10 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     scenario = load(QUICK)
     backend = SimBackend(scenario, model="xpbd")
     colour = np.array(scenario.camera.foam_bgr)
-    foam = lambda image: int((np.abs(image.astype(np.int32) - colour).sum(axis=2) < 40).sum())  # noqa: E731
+    foam = lambda image: int((np.abs(image.astype(np.int32) - colour).sum(axis=2) < 40).sum())
     engine = backend._engine.foam
     lo, hi = np.zeros(2), np.array([scenario.real.width, scenario.real.height]) * 1e3
-    in_view = lambda x: sum(signed_area(clip_to_box(x[loop], lo, hi)) for loop in engine.boundary_loops)  # noqa: E731
+    in_view = lambda x: sum(signed_area(clip_to_box(x[loop], lo, hi)) for loop in engine.boundary_loops)
     reference, area0 = foam(backend.reset(3).image), in_view(engine.rest)
     cam, seen, compressed = [], [], []
     for state in CORRELATION_PATH:

@@ -11,9 +11,20 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
-from grc.backends.sim.xpbd import contact
-from grc.backends.sim.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
+from grc.backends.sim.xpbd import (
+    FoamMaterial,
+    XpbdFoam,
+    XpbdSettings,
+    build_mesh,
+    contact,
+    mesh_block,
+)
+from grc.backends.sim.xpbd.mesh import (
+    boundary_distance,
+    inside,
+    signed_area,
+    triangle_areas,
+)
 from grc.core.errors import BackendError
 
 ROBOT = np.array([[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020],
@@ -46,6 +57,11 @@ def block_overlap(engine: XpbdFoam) -> float:
     return worst
 
 
+def _left_of(u: np.ndarray, v: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Twice the signed area of each triangle ``(u, v, p)``: > 0 where ``p`` is left of ``u -> v``."""
+    return (v[:, 0] - u[:, 0]) * (p[1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (p[0] - u[:, 0])
+
+
 def self_overlap(engine: XpbdFoam) -> float:
     """Deepest boundary vertex inside a triangle of its own block that is not one of its
     own (the surface folded over itself), mm: its distance to the nearest boundary edge
@@ -56,8 +72,8 @@ def self_overlap(engine: XpbdFoam) -> float:
         a, c, d = x[tris[:, 0]], x[tris[:, 1]], x[tris[:, 2]]
         for k, i in enumerate(loop):
             p = x[i]
-            cross = lambda u, v: (v[:, 0] - u[:, 0]) * (p[1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (p[0] - u[:, 0])  # noqa: E731
-            foreign = ~np.any(tris == i, axis=1) & (cross(a, c) > 0) & (cross(c, d) > 0) & (cross(d, a) > 0)
+            foreign = (~np.any(tris == i, axis=1) & (_left_of(a, c, p) > 0) & (_left_of(c, d, p) > 0)
+                       & (_left_of(d, a, p) > 0))
             if foreign.any():
                 # The outline without vertex i's two edges: the polyline from loop[k + 1] round to loop[k - 1].
                 rest_of_loop = x[np.roll(loop, -(k + 1))[:-1]]
@@ -202,11 +218,11 @@ def test_a_corner_cannot_slip_between_surface_vertices(depth):
     assert_sound(engine)
 
 
-def drag_through_gap(settings: XpbdSettings = XpbdSettings()) -> tuple[list[dict], float]:
+def drag_through_gap(settings: XpbdSettings | None = None) -> tuple[list[dict], float]:
     """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks:
     per move the soundness figures, then the residual once settled."""
     a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
-    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings)
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings or XpbdSettings())
     engine.reset(np.array([15.0, -70.0, 0.0]))  # the L centred on the gap, below the blocks
     rows = []
     for y in np.arange(-65.0, 155.0, 5.0):
