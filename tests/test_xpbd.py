@@ -267,25 +267,38 @@ def test_self_contact_keeps_the_surface_from_folding_into_its_block(gap_run):
     assert sum(r["self_overlap"] > 0 for r in rows) < sum(r["self_overlap"] > 0 for r in off)
 
 
-def test_self_contact_pushes_a_folded_vertex_back_out():
+def run_self_contact(engine: XpbdFoam, x: np.ndarray, work: int = 100) -> int:
+    """One self-contact pass over block 0 of ``engine`` at positions ``x`` (changed in
+    place), with scratch space for loops of ``work`` edges; the corrections made."""
+    mesh = engine.mesh
+    return contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, np.array([0]), 10.0,
+                                contact.self_contact_work(work))
+
+
+@pytest.mark.parametrize("work", [1, 100])
+def test_self_contact_pushes_a_folded_vertex_back_out(work):
     """A boundary vertex planted inside the skin triangle of a boundary edge three edges
     away (3.3 mm deep) is pushed most of the way back out by one pass (its own stretched
     triangles then hold other boundary vertices, which push back: iterations finish it);
-    at rest nothing is touched."""
+    at rest nothing is touched. Scratch space too small for the block (``work = 1``)
+    gives the same result (the kernel allocates what it lacks)."""
     engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
     mesh = engine.mesh
-    blocks = np.array([0])
     x = engine.rest.copy()
-    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks, 10.0) == 0
+    assert run_self_contact(engine, x, work) == 0
     assert np.array_equal(x, engine.rest)
     i, (a, b, c) = mesh.loops[0][3], mesh.skin[6]
     x[i] = (x[a] + x[b] + x[c]) / 3.0
     engine._x = x
     before = self_overlap(engine)
     assert before > 3.0
-    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, blocks, 10.0) >= 1
+    assert run_self_contact(engine, x, work) >= 1
     assert np.all(np.isfinite(x))
     assert self_overlap(engine) < 0.2 * before
+    again = engine.rest.copy()
+    again[i] = (again[a] + again[b] + again[c]) / 3.0
+    run_self_contact(engine, again, 100)
+    assert np.array_equal(again, x)
 
 
 @FEW
@@ -295,8 +308,7 @@ def test_self_contact_leaves_an_unfolded_block_alone(jitter, seed):
     engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
     x = engine.rest + np.random.default_rng(seed).uniform(-jitter, jitter, engine.rest.shape)
     before = x.copy()
-    mesh = engine.mesh
-    assert contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, np.array([0]), 10.0) == 0
+    assert run_self_contact(engine, x) == 0
     assert np.array_equal(x, before)
 
 

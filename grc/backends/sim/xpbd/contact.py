@@ -36,6 +36,16 @@ import numpy as np
 # Vertices are put this far outside the robot (mm): a vertex left exactly on an edge
 # would test inside or outside by round-off.
 SKIN = 1e-3
+# Self-contact's grid: at most GRID x GRID cells per block (a block 640 mm across at 10 mm).
+GRID = 64
+MAX_CELLS = GRID * GRID
+
+
+def self_contact_work(longest_loop: int) -> np.ndarray:
+    """Scratch space for ``self_contact``: cell counts and fill pointers, triangle boxes
+    for loops up to ``longest_loop`` edges, and room for each skin triangle in 16 cells
+    (more is allocated when needed)."""
+    return np.zeros(2 * (MAX_CELLS + 1) + 4 * longest_loop + 16 * longest_loop, dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -251,14 +261,20 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
 
 
 @numba.njit(cache=True)
-def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell):
+def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
     """Self-contact of each of ``blocks`` (module docstring): every boundary vertex
     against its block's ``skin`` triangles ``(a, b, c)`` (rows ``loop_ptr[b]:loop_ptr[b +
     1]``, ``a -> b`` the boundary edge); a vertex inside one is pushed out through
     ``a -> b`` to ``SKIN`` outside it. The triangles are binned per block in a grid of
-    ``cell`` mm (by their boxes), so each vertex tests only its cell's few. Returns the
-    number of corrections."""
+    ``cell`` mm (by their boxes), so each vertex tests only its cell's few. ``work``:
+    a scratch ``int64`` array (``self_contact_work``), so the solver's hot loop does not
+    allocate. Returns the number of corrections."""
     fixed = 0
+    n_max = (work.shape[0] - 2 * (MAX_CELLS + 1)) // 20
+    count = work[:MAX_CELLS + 1]
+    fill = work[MAX_CELLS + 1:2 * (MAX_CELLS + 1)]
+    boxes = work[2 * (MAX_CELLS + 1):2 * (MAX_CELLS + 1) + 4 * n_max].reshape(n_max, 4)
+    spare = work[2 * (MAX_CELLS + 1) + 4 * n_max:]
     for m in range(blocks.shape[0]):
         blk = blocks[m]
         s0, s1 = loop_ptr[blk], loop_ptr[blk + 1]
@@ -272,12 +288,13 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell):
             ic = skin[e, 2]
             lox, loy = min(lox, x[ic, 0]), min(loy, x[ic, 1])
             hix, hiy = max(hix, x[ic, 0]), max(hiy, x[ic, 1])
-        nx_c = min(64, int((hix - lox) / cell) + 1)
-        ny_c = min(64, int((hiy - loy) / cell) + 1)
+        nx_c = min(GRID, int((hix - lox) / cell) + 1)
+        ny_c = min(GRID, int((hiy - loy) / cell) + 1)
         cw, ch = (hix - lox) / nx_c + 1e-9, (hiy - loy) / ny_c + 1e-9
         # Counting sort of the skin triangles into the cells their boxes cover.
-        boxes = np.empty((n, 4), dtype=np.int64)
-        count = np.zeros(nx_c * ny_c + 1, dtype=np.int64)
+        if n > n_max:
+            boxes = np.empty((n, 4), dtype=np.int64)
+        count[:nx_c * ny_c + 1] = 0
         for e in range(n):
             ia, ib, ic = skin[s0 + e, 0], skin[s0 + e, 1], skin[s0 + e, 2]
             c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
@@ -288,10 +305,11 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell):
             for r in range(r0, boxes[e, 3] + 1):
                 for c in range(c0, boxes[e, 1] + 1):
                     count[r * nx_c + c + 1] += 1
-        for q in range(nx_c * ny_c):
+        cells = nx_c * ny_c
+        for q in range(cells):
             count[q + 1] += count[q]
-        fill = count[:-1].copy()
-        members = np.empty(count[-1], dtype=np.int64)
+        fill[:cells] = count[:cells]
+        members = spare if count[cells] <= spare.shape[0] else np.empty(count[cells], dtype=np.int64)
         for e in range(n):
             for r in range(boxes[e, 2], boxes[e, 3] + 1):
                 for c in range(boxes[e, 0], boxes[e, 1] + 1):

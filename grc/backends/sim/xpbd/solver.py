@@ -146,6 +146,7 @@ class XpbdFoam:
         self._awake = np.zeros(len(polygons), dtype=bool)
         self._all_blocks = np.arange(len(polygons), dtype=np.int64)
         self._ranges: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._work = contact.self_contact_work(int(np.diff(mesh.loop_ptr).max(initial=1)))
 
     def _init_material(self) -> None:
         s, mesh = self.settings, self.mesh
@@ -323,7 +324,7 @@ class XpbdFoam:
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
                      n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
-                     len(self.polygons), s.spacing, force)
+                     len(self.polygons), s.spacing, self._work, force)
             self._force = force
             self._check(verts)
             self._sleep(blocks, start, end)
@@ -392,7 +393,7 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 @numba.njit(cache=True)
 def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
              verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
-             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, cell, force_out):
+             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, cell, work, force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
     ``(x, y, theta)``, then ``n_settle`` with it still, over the active ``verts``,
     ``tris``, ``blocks``. Leaves the last substep's contact sum (kg mm) in ``force_out``."""
@@ -441,7 +442,7 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
             _update_boxes(x, loop_ptr, loop_idx, blocks, box)
             contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
             if self_contact:
-                contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell)
+                contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
             contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth, pose, force,
                                   held)
             contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
