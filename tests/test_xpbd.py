@@ -11,8 +11,20 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam, XpbdSettings, build_mesh, mesh_block
-from grc.backends.sim.xpbd.mesh import boundary_distance, inside, signed_area, triangle_areas
+from grc.backends.sim.xpbd import (
+    FoamMaterial,
+    XpbdFoam,
+    XpbdSettings,
+    build_mesh,
+    contact,
+    mesh_block,
+)
+from grc.backends.sim.xpbd.mesh import (
+    boundary_distance,
+    inside,
+    signed_area,
+    triangle_areas,
+)
 from grc.core.errors import BackendError
 
 ROBOT = np.array([[-0.055, -0.020], [0.025, -0.020], [0.025, 0.060], [-0.015, 0.060], [-0.015, 0.020],
@@ -42,6 +54,32 @@ def block_overlap(engine: XpbdFoam) -> float:
                 ins = inside(oa, ob)
                 if ins.any():
                     worst = max(worst, float(boundary_distance(oa[ins], ob).max()))
+    return worst
+
+
+def _left_of(u: np.ndarray, v: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Twice the signed area of each triangle ``(u, v, p)``: > 0 where ``p`` is left of ``u -> v``."""
+    return (v[:, 0] - u[:, 0]) * (p[1] - u[:, 1]) - (v[:, 1] - u[:, 1]) * (p[0] - u[:, 0])
+
+
+def self_overlap(engine: XpbdFoam) -> float:
+    """Deepest boundary vertex inside a triangle of its own block that is not one of its
+    own (the surface folded over itself), mm: its distance to the nearest boundary edge
+    not its own; 0 if none."""
+    x, worst = engine.positions(), 0.0
+    for b, loop in enumerate(engine.boundary_loops):
+        tris = engine.triangles[engine.mesh.tri_block == b]
+        a, c, d = x[tris[:, 0]], x[tris[:, 1]], x[tris[:, 2]]
+        for k, i in enumerate(loop):
+            p = x[i]
+            foreign = (~np.any(tris == i, axis=1) & (_left_of(a, c, p) > 0) & (_left_of(c, d, p) > 0)
+                       & (_left_of(d, a, p) > 0))
+            if foreign.any():
+                # The outline without vertex i's two edges: the polyline from loop[k + 1] round to loop[k - 1].
+                rest_of_loop = x[np.roll(loop, -(k + 1))[:-1]]
+                e0, e1 = rest_of_loop[:-1], rest_of_loop[1:]
+                t = np.clip(np.einsum("kd,kd->k", p - e0, e1 - e0) / np.einsum("kd,kd->k", e1 - e0, e1 - e0), 0, 1)
+                worst = max(worst, float(np.linalg.norm(e0 + t[:, None] * (e1 - e0) - p, axis=1).min()))
     return worst
 
 
@@ -83,6 +121,10 @@ def test_mesh_fills_the_polygon_with_ccw_triangles(w, h, jitter):
     used = np.zeros(len(m.rest), dtype=bool)
     used[m.triangles.ravel()] = True
     assert used.all()
+    # The skin: per boundary edge loop[j] -> loop[j + 1], the mesh triangle on it (a, b, c).
+    assert m.skin[:, :2].tolist() == np.stack([m.loop, np.roll(m.loop, -1)], axis=1).tolist()
+    triangles = {tuple(np.roll(t, r).tolist()) for t in m.triangles for r in range(3)}
+    assert all(tuple(row) in triangles for row in m.skin.tolist())
 
 
 def test_mesh_of_a_concave_block_keeps_triangles_inside():
@@ -176,20 +218,25 @@ def test_a_corner_cannot_slip_between_surface_vertices(depth):
     assert_sound(engine)
 
 
-@pytest.fixture(scope="module")
-def gap_run():
-    """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks."""
+def drag_through_gap(settings: XpbdSettings | None = None) -> tuple[list[dict], float]:
+    """The 80 mm robot dragged through a 10 mm gap between two 80 x 80 mm glued blocks:
+    per move the soundness figures, then the residual once settled."""
     a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
-    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT)
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings or XpbdSettings())
     engine.reset(np.array([15.0, -70.0, 0.0]))  # the L centred on the gap, below the blocks
     rows = []
     for y in np.arange(-65.0, 155.0, 5.0):
         engine.move(np.array([15.0, y]), 0.0, 1)
         rows.append({"y": y, "min_area": float(engine.signed_areas().min()), "penetration": penetration(engine),
                      "overlap": block_overlap(engine), "area": engine.displaced_area(),
-                     "finite": bool(np.all(np.isfinite(engine.positions())))})
+                     "self_overlap": self_overlap(engine), "finite": bool(np.all(np.isfinite(engine.positions())))})
     engine.settle(400)
     return rows, residual(engine)
+
+
+@pytest.fixture(scope="module")
+def gap_run():
+    return drag_through_gap()
 
 
 def test_gap_drag_survives(gap_run):
@@ -205,6 +252,64 @@ def test_gap_drag_survives(gap_run):
 def test_gap_recovers(gap_run):
     _, left = gap_run
     assert left < 1.0
+
+
+def test_self_contact_keeps_the_surface_from_folding_into_its_block(gap_run):
+    """Without self-contact the gap drag folds boundary vertices up to 3.6 mm into their
+    own block (8 of 44 moves); with it, less deep and fewer. Not to zero: a vertex can
+    cross a skin triangle crushed thin in one iteration and is then not tested (2.7 mm,
+    5 of 44 moves, measured)."""
+    rows, _ = gap_run
+    off, _ = drag_through_gap(XpbdSettings(self_contact=False))
+    on_depth, off_depth = max(r["self_overlap"] for r in rows), max(r["self_overlap"] for r in off)
+    assert off_depth > 1.0  # the fold is real without it
+    assert on_depth < 0.8 * off_depth
+    assert sum(r["self_overlap"] > 0 for r in rows) < sum(r["self_overlap"] > 0 for r in off)
+
+
+def run_self_contact(engine: XpbdFoam, x: np.ndarray, work: int = 100) -> int:
+    """One self-contact pass over block 0 of ``engine`` at positions ``x`` (changed in
+    place), with scratch space for loops of ``work`` edges; the corrections made."""
+    mesh = engine.mesh
+    return contact.self_contact(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.skin, np.array([0]), 10.0,
+                                contact.self_contact_work(work))
+
+
+@pytest.mark.parametrize("work", [1, 100])
+def test_self_contact_pushes_a_folded_vertex_back_out(work):
+    """A boundary vertex planted inside the skin triangle of a boundary edge three edges
+    away (3.3 mm deep) is pushed most of the way back out by one pass (its own stretched
+    triangles then hold other boundary vertices, which push back: iterations finish it);
+    at rest nothing is touched. Scratch space too small for the block (``work = 1``)
+    gives the same result (the kernel allocates what it lacks)."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    mesh = engine.mesh
+    x = engine.rest.copy()
+    assert run_self_contact(engine, x, work) == 0
+    assert np.array_equal(x, engine.rest)
+    i, (a, b, c) = mesh.loops[0][3], mesh.skin[6]
+    x[i] = (x[a] + x[b] + x[c]) / 3.0
+    engine._x = x
+    before = self_overlap(engine)
+    assert before > 3.0
+    assert run_self_contact(engine, x, work) >= 1
+    assert np.all(np.isfinite(x))
+    assert self_overlap(engine) < 0.2 * before
+    again = engine.rest.copy()
+    again[i] = (again[a] + again[b] + again[c]) / 3.0
+    run_self_contact(engine, again, 100)
+    assert np.array_equal(again, x)
+
+
+@FEW
+@given(jitter=st.floats(0.0, 2.0), seed=st.integers(0, 2**16))
+def test_self_contact_leaves_an_unfolded_block_alone(jitter, seed):
+    """Every vertex moved up to 2 mm (a fifth of an element: nothing folds): no correction."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    x = engine.rest + np.random.default_rng(seed).uniform(-jitter, jitter, engine.rest.shape)
+    before = x.copy()
+    assert run_self_contact(engine, x) == 0
+    assert np.array_equal(x, before)
 
 
 @FEW
@@ -234,6 +339,36 @@ def test_a_wandering_turning_robot_in_the_gap_keeps_the_foam_sound(steps):
         assert_sound(engine)
     engine.settle(400)
     assert residual(engine) < 1.0
+
+
+def random_gap_walk(seed: int, settings: XpbdSettings) -> float:
+    """45 random moves through the 10 mm gap, up to 10 mm off centre and turned up to
+    0.3 rad; then straight, out of the gap, settled. Returns the residual, mm."""
+    rng = np.random.default_rng(seed)
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings)
+    pose = np.array([15.0, -60.0, 0.0])
+    engine.reset(pose)
+    for _ in range(45):
+        goal = pose + [rng.uniform(-5, 5), rng.uniform(-1, 6), rng.uniform(-0.15, 0.15)]
+        goal[0], goal[2] = np.clip(goal[0], 5.0, 25.0), np.clip(goal[2], -0.3, 0.3)
+        engine.move(goal[:2], goal[2] - pose[2], 1)
+        pose = engine.pose()
+    while abs(pose[2]) > 1e-9:
+        engine.move(pose[:2], float(np.clip(-pose[2], -0.05, 0.05)), 1)
+        pose = engine.pose()
+    engine.move(np.array([15.0, pose[1]]), 0.0, 1)
+    for y in np.arange(pose[1] + 5.0, 200.0, 5.0):
+        engine.move(np.array([15.0, y]), 0.0, 1)
+    engine.settle(400)
+    return residual(engine)
+
+
+def test_self_contact_undoes_the_fold_a_random_walk_left():
+    """Of 120 such walks (seeds 1000-1119) one stayed folded without self-contact (seed
+    1091: 53 mm left, the outline crossing itself) and none with it."""
+    assert random_gap_walk(1091, XpbdSettings()) < 1.0
+    assert random_gap_walk(1091, XpbdSettings(self_contact=False)) > 10.0
 
 
 def test_squeezed_neighbours_touch_without_interpenetrating():
@@ -288,17 +423,44 @@ def test_plowing_carries_the_foam_ahead_of_a_flat_front():
     assert residual(engine) > 80.0  # plowed, not left in place
 
 
+def carried_by_a_flat_front(table_friction: float) -> tuple[float, float]:
+    """An unglued 120 x 120 mm block pushed 60 mm by the robot's flat 80 mm front: the
+    mean advance of its far end (rest y > 90 mm), mm, and the reaction, N."""
+    block = np.array([[-60.0, 0.0], [60.0, 0.0], [60.0, 120.0], [-60.0, 120.0]])
+    engine = XpbdFoam([block], FoamMaterial(glue=0.0, table_friction=table_friction), ROBOT)
+    engine.reset(np.array([-15.0, -20.0, np.pi]))  # front at y = 0 over x in [-40, 40]
+    for front in range(5, 65, 5):
+        engine.move(np.array([-15.0, -20.0 + front]), 0.0, 1)
+        assert_sound(engine)
+    far = engine.rest[:, 1] > 90.0
+    return float((engine.positions() - engine.rest)[far, 1].mean()), float(-engine.reaction_force()[1])
+
+
+def test_more_table_friction_carries_less_foam_ahead_of_a_flat_front():
+    """Unglued foam: the more table friction, the less of it is carried ahead and the
+    harder it pushes back (measured 27.8 / 21.5 / 0.25 mm, 60 / 67 / 94 N at mu 0 / 100 /
+    1000). On the foam's real weight (30 kg/m^3, 50 mm high: 0.05 N for a whole 80 x 80
+    mm block at mu = 0.5) friction moves nothing visible: 0.04 mm less carried."""
+    (c0, f0), (c1, f1), (c2, f2) = (carried_by_a_flat_front(mu) for mu in (0.0, 100.0, 1000.0))
+    assert c0 > c1 + 3.0 > c2 + 3.0
+    assert f0 < f1 < f2
+    real, _ = carried_by_a_flat_front(0.5)
+    assert 0.0 <= c0 - real < 0.1
+
+
 # --------------------------------------------------------------------------- physics
 
 
 def column_modulus(width: float, length: float, e_pa: float, nu: float, friction: float, strain: float = 0.01) -> float:
     """Compress a ``width x length`` block (no glue, its ``y = 0`` edge pinned) by
-    ``strain`` with a plate (the robot: a wide rectangle); settle; Pa from
+    ``strain`` with a plate (the robot: a wide rectangle), on a frictionless table; settle; Pa from
     ``force / (strain * width * height)``."""
     block = np.array([[0.0, 0.0], [width, 0.0], [width, length], [0.0, length]])
     plate = np.array([[-100.0, 0.0], [width + 100.0, 0.0], [width + 100.0, 30.0], [-100.0, 30.0]])
-    engine = XpbdFoam([block], FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction),
-                      plate)
+    # No table friction either: at 1 % strain a 10 kPa column carries 0.2 N, and static
+    # friction on its real weight can hold up to 0.05 N of that (uniaxial stress needs none).
+    material = FoamMaterial(youngs_modulus=e_pa, poisson_ratio=nu, glue=0.0, friction=friction, table_friction=0.0)
+    engine = XpbdFoam([block], material, plate)
     engine.pin(engine.rest[:, 1] < 1e-9)
     engine.reset(np.array([0.0, length, 0.0]))
     engine.move(np.array([0.0, length * (1.0 - strain)]), 0.0, 1)

@@ -8,8 +8,15 @@
 - Robot convex corners vs block boundary edges: a corner inside a block, within
   ``depth`` of its outline, pushes the nearest boundary edge out of the way, so a
   corner cannot slip between two surface vertices (vertex tests alone would miss it).
-- Table friction: kinetic Coulomb friction of each vertex with the table, on the
-  velocity after each substep (see the package docstring for why it is small).
+- Self-contact: a boundary vertex inside one of its own block's skin triangles (the
+  triangle on a boundary edge, not one of its own) has passed through that edge (the
+  surface folding over itself where it wraps a robot corner, or where foam carried
+  ahead of a flat front tucks under): it is pushed back out through the edge, shared by
+  inverse mass like block-block contact. Checked every iteration, while a vertex moves
+  well under a skin triangle's depth per iteration, so no crossing is missed.
+- Table friction: Coulomb friction of each vertex with the table at position level
+  (static and kinetic), in the last iteration before the contacts (so they keep the
+  last word); see the package docstring for why it is small.
 - Block vs block: a boundary vertex of one block inside another block's outline is
   pushed out through the nearest edge, the correction shared by inverse mass between
   the vertex and the edge's two vertices, so squeezed neighbours touch instead of
@@ -29,6 +36,16 @@ import numpy as np
 # Vertices are put this far outside the robot (mm): a vertex left exactly on an edge
 # would test inside or outside by round-off.
 SKIN = 1e-3
+# Self-contact's grid: at most GRID x GRID cells per block (a block 640 mm across at 10 mm).
+GRID = 64
+MAX_CELLS = GRID * GRID
+
+
+def self_contact_work(longest_loop: int) -> np.ndarray:
+    """Scratch space for ``self_contact``: cell counts and fill pointers, triangle boxes
+    for loops up to ``longest_loop`` edges, and room for each skin triangle in 16 cells
+    (more is allocated when needed)."""
+    return np.zeros(2 * (MAX_CELLS + 1) + 4 * longest_loop + 16 * longest_loop, dtype=np.int64)
 
 
 @numba.njit(cache=True)
@@ -244,15 +261,120 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
 
 
 @numba.njit(cache=True)
-def table_friction(v, active, dv):
-    """Kinetic Coulomb friction with the table: each active vertex's speed (mm/s) drops
-    by ``dv[i]`` (``mu g h`` scaled to the simulated mass), at most to zero."""
+def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
+    """Self-contact of each of ``blocks`` (module docstring): every boundary vertex
+    against its block's ``skin`` triangles ``(a, b, c)`` (rows ``loop_ptr[b]:loop_ptr[b +
+    1]``, ``a -> b`` the boundary edge); a vertex inside one is pushed out through
+    ``a -> b`` to ``SKIN`` outside it. The triangles are binned per block in a grid of
+    ``cell`` mm (by their boxes), so each vertex tests only its cell's few. ``work``:
+    a scratch ``int64`` array (``self_contact_work``), so the solver's hot loop does not
+    allocate. Returns the number of corrections."""
+    fixed = 0
+    n_max = (work.shape[0] - 2 * (MAX_CELLS + 1)) // 20
+    count = work[:MAX_CELLS + 1]
+    fill = work[MAX_CELLS + 1:2 * (MAX_CELLS + 1)]
+    boxes = work[2 * (MAX_CELLS + 1):2 * (MAX_CELLS + 1) + 4 * n_max].reshape(n_max, 4)
+    spare = work[2 * (MAX_CELLS + 1) + 4 * n_max:]
+    for m in range(blocks.shape[0]):
+        blk = blocks[m]
+        s0, s1 = loop_ptr[blk], loop_ptr[blk + 1]
+        n = s1 - s0
+        lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+        for k in range(s0, s1):
+            i = loop_idx[k]
+            lox, loy = min(lox, x[i, 0]), min(loy, x[i, 1])
+            hix, hiy = max(hix, x[i, 0]), max(hiy, x[i, 1])
+        for e in range(s0, s1):  # third vertices are interior or boundary: inside the loop's box
+            ic = skin[e, 2]
+            lox, loy = min(lox, x[ic, 0]), min(loy, x[ic, 1])
+            hix, hiy = max(hix, x[ic, 0]), max(hiy, x[ic, 1])
+        nx_c = min(GRID, int((hix - lox) / cell) + 1)
+        ny_c = min(GRID, int((hiy - loy) / cell) + 1)
+        cw, ch = (hix - lox) / nx_c + 1e-9, (hiy - loy) / ny_c + 1e-9
+        # Counting sort of the skin triangles into the cells their boxes cover.
+        if n > n_max:
+            boxes = np.empty((n, 4), dtype=np.int64)
+        count[:nx_c * ny_c + 1] = 0
+        for e in range(n):
+            ia, ib, ic = skin[s0 + e, 0], skin[s0 + e, 1], skin[s0 + e, 2]
+            c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+            c1 = int((max(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+            r0 = int((min(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+            r1 = int((max(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+            boxes[e, 0], boxes[e, 1], boxes[e, 2], boxes[e, 3] = c0, min(c1, nx_c - 1), r0, min(r1, ny_c - 1)
+            for r in range(r0, boxes[e, 3] + 1):
+                for c in range(c0, boxes[e, 1] + 1):
+                    count[r * nx_c + c + 1] += 1
+        cells = nx_c * ny_c
+        for q in range(cells):
+            count[q + 1] += count[q]
+        fill[:cells] = count[:cells]
+        members = spare if count[cells] <= spare.shape[0] else np.empty(count[cells], dtype=np.int64)
+        for e in range(n):
+            for r in range(boxes[e, 2], boxes[e, 3] + 1):
+                for c in range(boxes[e, 0], boxes[e, 1] + 1):
+                    members[fill[r * nx_c + c]] = s0 + e
+                    fill[r * nx_c + c] += 1
+        for k in range(s0, s1):
+            i = loop_idx[k]
+            if w[i] == 0.0:
+                continue
+            px, py = x[i, 0], x[i, 1]
+            c = min(nx_c - 1, max(0, int((px - lox) / cw)))
+            r = min(ny_c - 1, max(0, int((py - loy) / ch)))
+            q = r * nx_c + c
+            for j in range(count[q], count[q + 1]):
+                e = members[j]
+                ia, ib, ic = skin[e, 0], skin[e, 1], skin[e, 2]
+                if i == ia or i == ib or i == ic:
+                    continue
+                ax, ay, bx, by, cx, cy = x[ia, 0], x[ia, 1], x[ib, 0], x[ib, 1], x[ic, 0], x[ic, 1]
+                # Inside the counter-clockwise triangle: left of all three edges.
+                ex, ey = bx - ax, by - ay
+                if ex * (py - ay) - ey * (px - ax) <= 0.0:
+                    continue
+                if (cx - bx) * (py - by) - (cy - by) * (px - bx) <= 0.0:
+                    continue
+                if (ax - cx) * (py - cy) - (ay - cy) * (px - cx) <= 0.0:
+                    continue
+                le = math.sqrt(ex * ex + ey * ey)
+                if le <= 0.0:
+                    continue
+                nx, ny = ey / le, -ex / le  # outward
+                t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / (le * le)))
+                s = nx * (px - ax - t * ex) + ny * (py - ay - t * ey) - SKIN  # < 0 inside
+                den = w[i] + w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
+                if den <= 0.0:
+                    continue
+                g = -s / den
+                x[i, 0] += w[i] * g * nx
+                x[i, 1] += w[i] * g * ny
+                x[ia, 0] -= w[ia] * (1.0 - t) * g * nx
+                x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
+                x[ib, 0] -= w[ib] * t * g * nx
+                x[ib, 1] -= w[ib] * t * g * ny
+                px, py = x[i, 0], x[i, 1]
+                fixed += 1
+    return fixed
+
+
+@numba.njit(cache=True)
+def table_friction(x, xp, w, active, limit):
+    """Coulomb friction with the table at position level (Macklin et al. 2014's
+    contact friction, the table as the contact): a vertex that moved less than
+    ``limit[i]`` (mm) over the substep is put back (static), one that moved more has
+    its slip cut by that much (kinetic). ``limit = mu N h^2 / m``: the friction force's
+    displacement over the substep, for the normal load ``N`` and the simulated mass
+    ``m`` of the vertex."""
     for k in range(active.shape[0]):
         i = active[k]
-        speed = math.sqrt(v[i, 0] ** 2 + v[i, 1] ** 2)
-        keep = max(0.0, speed - dv[i]) / speed if speed > 0.0 else 0.0
-        v[i, 0] *= keep
-        v[i, 1] *= keep
+        if w[i] == 0.0 or limit[i] <= 0.0:
+            continue
+        dx, dy = x[i, 0] - xp[i, 0], x[i, 1] - xp[i, 1]
+        slip = math.sqrt(dx * dx + dy * dy)
+        keep = max(0.0, slip - limit[i]) / slip if slip > 0.0 else 0.0
+        x[i, 0] = xp[i, 0] + keep * dx
+        x[i, 1] = xp[i, 1] + keep * dy
 
 
 def convex_corners(polygon: np.ndarray) -> np.ndarray:
