@@ -273,3 +273,88 @@ def test_a_flipped_byte_is_never_read_as_different_data(long_run, data):
         return
     assert log.steps == written["steps"][: len(log.steps)]
     assert log.summary in (None, written["summary"]) and log.meta in (None, {**written["meta"], "grc_version": logs.__version__})
+
+
+# ---------------------------------------------------------------- a damaged summary section
+
+
+def _records(data):
+    """(offset, opcode) of every record of a finished MCAP, in file order."""
+    pos, found = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        found.append((pos, opcode))
+        pos += 9 + length
+    return found
+
+
+def _read_or_refuse(data, written):
+    """A damaged log reads as written (every step) or raises LogError; nothing else."""
+    try:
+        log = logs.read_run(io.BytesIO(bytes(data)))
+    except LogError:
+        return "refused"
+    assert log.steps == written["steps"][: len(log.steps)]
+    if log.summary is not None:  # a log that reads to its summary lost nothing on the way
+        assert log.steps == written["steps"] and log.summary == written["summary"]
+        assert log.meta == {**written["meta"], "grc_version": logs.__version__}
+    return "read"
+
+
+def test_a_chunk_index_whose_opcode_flipped_does_not_lose_its_chunk(long_run):
+    from mcap.opcode import Opcode
+
+    raw, written = long_run
+    indexes = [pos for pos, op in _records(raw) if op == Opcode.CHUNK_INDEX]
+    assert len(indexes) > 3
+    for pos in indexes:
+        bad = bytearray(raw)
+        bad[pos] ^= 0x10  # an unknown opcode, which readers skip: the index now misses a chunk
+        assert _read_or_refuse(bad, written) == "read"
+
+
+def test_a_summary_naming_an_unknown_channel_is_not_a_key_error(long_run):
+    from mcap.opcode import Opcode
+
+    raw, written = long_run
+    stats = next(pos for pos, op in _records(raw) if op == Opcode.STATISTICS)
+    # Statistics: message_count u64, schema_count u16, channel_count u32, attachment_count
+    # u32, metadata_count u32, chunk_count u32, times 2 x u64, then the map's byte length
+    # u32 and its first channel id u16.
+    first_id = stats + 9 + 8 + 2 + 4 + 4 + 4 + 4 + 16 + 4
+    bad = bytearray(raw)
+    struct.pack_into("<H", bad, first_id, 999)
+    assert _read_or_refuse(bad, written) == "read"
+
+
+def test_a_damaged_zstd_frame_header_is_a_damaged_log_not_a_memory_error(long_run):
+    """A flipped bit in a chunk's zstd frame header can claim an impossible content size;
+    the decompressor's allocation then fails (MemoryError), which is a damaged log."""
+    from mcap.opcode import Opcode
+
+    raw, written = long_run
+    data_end = next(pos for pos, op in _records(raw) if op == Opcode.DATA_END)
+    chunk = _chunk_offsets(raw)[1]
+    (name_len,) = struct.unpack_from("<I", raw, chunk + 9 + 28)
+    frame = chunk + 9 + 32 + name_len + 8  # the compressed records, after their u64 length
+    assert raw[frame : frame + 4] == b"\x28\xb5\x2f\xfd"  # the zstd magic
+    for pos in range(frame + 4, frame + 14):
+        for bit in range(8):
+            bad = bytearray(raw)
+            bad[pos] ^= 1 << bit
+            _read_or_refuse(bad, written)  # through the index
+            _read_or_refuse(bad[:data_end], written)  # and read in order, as a killed run's log is
+
+
+def test_seeded_flips_in_the_summary_section_read_as_written_or_refuse(long_run):
+    import random
+
+    from mcap.opcode import Opcode
+
+    raw, written = long_run
+    start = next(pos for pos, op in _records(raw) if op == Opcode.DATA_END)
+    rng = random.Random(7)
+    for _ in range(300):
+        bad = bytearray(raw)
+        bad[rng.randrange(start, len(raw))] ^= 1 << rng.randrange(8)
+        _read_or_refuse(bad, written)

@@ -35,7 +35,9 @@ try:  # the errors a damaged (not merely truncated) record can raise while parsi
     from zstandard import ZstdError as _ZstdError
 except ImportError:  # pragma: no cover - zstandard ships with mcap's default extras
     _ZstdError = McapError
-CORRUPT = (McapError, struct.error, ValueError, RuntimeError, _ZstdError)
+# MemoryError: a damaged chunk header claiming an impossible uncompressed size makes the
+# decompressor's allocation fail; that is a damaged log, not an exhausted machine.
+CORRUPT = (McapError, struct.error, ValueError, RuntimeError, _ZstdError, MemoryError)
 
 
 def regular_file(path: str | os.PathLike[str]) -> Path:
@@ -205,8 +207,13 @@ def raw_indexed(stream: IO[bytes], wanted: set[str] | None) -> Raw | None:
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes or summary.statistics is None:
         return None
+    stats = summary.statistics
+    if (len(summary.chunk_indexes) != stats.chunk_count
+            or not set(stats.channel_message_counts) <= set(summary.channels)
+            or any(not set(index.message_index_offsets) <= set(summary.channels) for index in summary.chunk_indexes)):
+        return None  # a damaged summary: the data section, read in order, is the truth
     counts = {c.topic: 0 for c in summary.channels.values()}
-    for cid, count in summary.statistics.channel_message_counts.items():
+    for cid, count in stats.channel_message_counts.items():
         counts[summary.channels[cid].topic] = count
     names = {
         c.topic: (summary.schemas[c.schema_id].name if c.schema_id in summary.schemas else "")
@@ -216,6 +223,9 @@ def raw_indexed(stream: IO[bytes], wanted: set[str] | None) -> Raw | None:
         (channel.topic, message)
         for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=False)
     ]
+    expected = sum(n for topic, n in counts.items() if wanted is None or topic in wanted)
+    if len(messages) != expected:
+        return None  # the index lost a chunk (or counts it twice): read the data section instead
     return Raw(messages, counts, names, indexed=True)
 
 
