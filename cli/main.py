@@ -9,20 +9,50 @@ need them, so ``grc --help`` answers fast.
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
 import click
 
-from grc.core.errors import GrcError
+from grc.core.errors import GrcError, UsageError
+
+
+class OneLineUsageError(click.ClickException):
+    """A click usage error shown as one line, ``Error: <message>`` (exit 2): click's own
+    prints three (Usage, Try --help, Error), which breaks the one-line rule for bad input."""
+
+    exit_code = 2
+
+    def show(self, file=None) -> None:
+        click.echo(f"Error: {' '.join(self.format_message().split())}", err=True, file=file)
+
+
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2; before, no error
+
+
+def _one_line(err: click.UsageError) -> click.ClickException:
+    if isinstance(err, _NO_ARGS_IS_HELP):  # `grc` alone: the help is the answer
+        return err
+    where = f"{err.ctx.command_path}: " if err.ctx is not None else ""  # which command, as click's Usage line said
+    return OneLineUsageError(where + err.format_message())
 
 
 class GrcGroup(click.Group):
-    """Maps grc's own errors to one clear line and their exit status."""
+    """Maps grc's own errors, and click's usage errors (of this group and every command
+    under it), to one clear line and their exit status."""
+
+    def make_context(self, info_name, args, parent=None, **extra):
+        try:
+            return super().make_context(info_name, args, parent=parent, **extra)
+        except click.UsageError as e:  # the group's own options (grc --bogus)
+            raise _one_line(e) from None
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
+        except click.UsageError as e:  # a command's arguments, an unknown command
+            raise _one_line(e) from None
         except GrcError as e:
             if ctx.obj and ctx.obj.get("debug"):
                 raise
@@ -153,10 +183,15 @@ def scenarios_schema() -> None:
 @click.option("--pareto", metavar="START:STOP:COUNT", help="Sweep the Pareto weight w, e.g. 0:1:21.")
 @click.option("-w", "weight", type=click.FloatRange(0, 1), help="Pareto weight (default: the scenario's).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", callback=parse_sets, help=SET_HELP)
+@click.option("--force", is_flag=True, help="Replace --out / --png if they exist.")
 def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None,
-         sets: dict) -> None:
+         sets: dict, force: bool) -> None:
     """Plan SCENARIO on its model with lattice A* and print a summary."""
     from grc import plan as plans
+
+    for path, flag in ((out, "--out"), (png, "--png")):
+        if path is not None and not force and os.path.lexists(path):
+            raise UsageError(f"{path}: exists; not overwritten (pass --force to replace it, or {flag} elsewhere)")
 
     ws = None
     if pareto is not None:

@@ -37,27 +37,40 @@ The model
   motion (translation and rotation); the robot's convex corners push the nearest
   boundary edge of a block they enter (within 6 mm, under half an element), so a corner
   cannot slip between surface vertices; boundary vertices of one block inside another
-  are pushed out through the nearest edge (squeezed neighbours touch).
+  are pushed out through the nearest edge (squeezed neighbours touch); a boundary
+  vertex inside one of its own block's skin triangles (the triangle on a boundary
+  edge) is pushed back out through that edge (self-contact: the surface does not fold
+  through itself).
 - The glue (``FoamMaterial.glue``): the real blocks are glued to an acrylic sheet, so
   they compress but do not shift, and spring back. Each vertex has a zero-length
   tether to its rest position, a foundation of stiffness ``glue * mu / H`` per mm^2 of
   footprint. Its scale: a layer of height ``H`` glued at its base and sheared with a
   free top has a parabolic displacement profile whose mean is held by ``3 mu / H`` per
-  unit area (the thin-layer limit); our blocks are not thin (80 mm wide, 50 mm high,
-  pushed over their full height), so the profile is flatter and the default is
-  ``glue = 1``: it adds 20-30 % to a full-width push at 10 mm and makes a dent
+  unit area (the thin-layer limit). That parabola is the least shear energy any
+  profile with a still base and a free top has for a given mean, so ``3 mu / H`` is
+  the *softest* foundation a base-glued block can have (a flatter profile, all the
+  shear near the base, is stiffer), not an upper bound. The default ``glue = 1`` is
+  softer than that: it adds 20-30 % to a full-width push at 10 mm and makes a dent
   recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
-  (friction holds a dent where it is). With ``glue = 3`` the 10 mm gap test left 2
-  triangles inverted and a dent of 19-31 mm that did not recover (the glue then
-  is stronger than the elasticity that should unfold them: a guess, not analysed).
-- Table friction (``FoamMaterial.table_friction``): kinetic Coulomb friction with the
-  table on the foam's *real* weight (``density``, 30 kg/m^3), applied as a velocity
-  change of the mass-scaled vertices (0.003 mm/s per substep at ``mu = 0.5``). It is
-  physically tiny (0.05 N for a whole 80 x 80 mm block against tens of N of contact)
-  and cannot hold a dent (it only brakes motion), so it does not compete with the
-  glue; it matters only for unglued foam (``glue = 0``). Plowing, foam carried ahead of a flat front rather
-  than jumping round it, comes from contact inside every iteration with robot-foam
-  friction and the glue.
+  (friction holds a dent where it is), but it lets a block shift as a whole (Limits).
+  With ``glue = 3`` (``2.5``) the 10 mm gap drag folds: triangles invert where the
+  robot's front corner drags the block's surface along its side, and 34 (21) mm stay
+  folded; 2 leaves one triangle inverted in passing, then recovers.
+- Table friction (``FoamMaterial.table_friction``): Coulomb friction with the table at
+  position level, static and kinetic, once per substep (in the last iteration, before
+  the contacts): a vertex's slip over the substep is cut by ``mu N h^2 / m``, the
+  displacement the friction force on its normal load ``N`` (the foam's *real* weight:
+  ``density`` 30 kg/m^3 times ``height``) gives its mass-scaled mass ``m``. So it
+  competes with the elastic forces as the real friction does: physically tiny (0.05 N
+  for a whole 80 x 80 mm block at ``mu = 0.5``, against 15-90 N of contact), it moves
+  nothing visible on glued or unglued foam (0.04 mm less carried in a 60 mm flat push);
+  only a coefficient hundreds of times larger shows it (test: mu 0 / 100 / 1000 carry
+  27.8 / 21.5 / 0.25 mm). What does hold pushed foam is the glue, and, while the robot
+  moves, the mass-scaled inertia with the velocity damping: they act as a drag against
+  the table frame (a free, unglued block pushed at 50 mm/s is held with 60 N at damping
+  0.1; flung ahead of the robot at damping 0). Plowing, foam carried ahead of a flat
+  front rather than jumping round it, comes from contact inside every iteration with
+  robot-foam friction and the glue.
 - Motion: per substep of ``h = 20 ms`` the robot moves at most 1 mm (any point, so
   turning counts), 3 iterations plus 2 untangling passes (floor and contact only);
   after each move 5 substeps with the robot still; velocity damping 0.1 per substep.
@@ -67,19 +80,27 @@ The model
 
 Limits
 ------
-- No self-contact: a block can fold over itself. Seen as boundary vertices up to 2.3 mm
-  inside their own block's triangles where the surface wraps a robot corner (the 10 mm
-  gap drag; it heals), and once in 40 random walks through that gap with the robot
-  turned up to 0.3 rad and 10 mm off centre as a fold that stayed (64 mm, 1.7 J).
-  Triangles can invert transiently there, healed within 5 substeps. Tried and left
-  out: pushing boundary vertices out of their own block's triangles once per substep
-  cut the gap's surface overlap to 0.16 mm but did not undo that fold, and made the
-  paper path 60 % slower (0.25 -> 0.40 s).
+- Self-contact tests boundary vertices against the skin triangles only: a vertex that
+  crosses a skin triangle crushed thin within one iteration is not caught. In the 10 mm
+  gap drag boundary vertices still end up to 2.7 mm inside their own block (5 of 44
+  moves; 3.6 mm and 8 of 44 without self-contact); in 120 random walks through that gap
+  (10 mm off centre, turned up to 0.3 rad) 523 of 5,400 moves had an outline crossing
+  itself (886 without), slivers between edges two apart (an accordion), and every walk
+  recovered (without self-contact one stayed folded, 53 mm). It costs 6-20 % of the
+  paper path's physics.
+- The glue (``glue = 1``) lets a block shift as a whole: pushed 23 mm at its side,
+  block L of the quick scenario moves up to 18 mm at its far side, past the map's edge,
+  where the camera does not see it (camera vs ``compressed_mm2`` 0.86 on that path,
+  0.999 against the foam in view). ``glue = 3`` (the thin-layer foundation, which is
+  the softest a base-glued layer can be, see ``FoamMaterial``) gives 0.976 there but
+  folds the 10 mm gap drag (34 mm left, inverted triangles); 2 leaves a triangle
+  inverted in passing.
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
   the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
   tuck under).
-- ``move``'s ``steps`` is accepted and ignored: the robot moves at most ``max_travel``
-  (1 mm) per 20 ms substep, i.e. 50 mm/s, and the returned time follows from that.
+- The robot moves at most ``max_travel`` (1 mm) per 20 ms substep, 50 mm/s: a faster
+  ``max_speed`` (the default 0.1 m/s) takes the substeps it needs for contact, and the
+  simulated time follows from them; a slower one is honoured (``move``'s ``duration``).
 - The reaction after a move (5 settle substeps) is about 2 N below equilibrium at a
   10 mm full-width push (17.7 N against 19.6 N after 400 more substeps).
 

@@ -29,9 +29,8 @@ class FoamMaterial:
     ``youngs_modulus``: E, Pa (30 kPa: the soft polyurethane foam of the test bed).
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
-    Coulomb coefficient foam-table (on the simulated, mass-scaled weight; a drag that
-    stops free sliding, see the package docstring). ``glue``: the glue's foundation
-    stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
+    Coulomb coefficient foam-table, on the real weight (``density``; package
+    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
     not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
     force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
     """
@@ -62,6 +61,8 @@ class XpbdSettings:
     robot whose vertices are all within this of rest (and slower than
     ``rest_tolerance`` per substep) is put exactly at rest and no longer simulated, mm.
     ``max_displacement``: a vertex further from rest than this stops the engine, mm.
+    ``self_contact``: keep each block's surface from passing through itself (off: only
+    to measure what it does).
     """
 
     spacing: float = 10.0
@@ -77,6 +78,7 @@ class XpbdSettings:
     active_margin: float = 5.0
     rest_tolerance: float = 0.05
     max_displacement: float = 200.0
+    self_contact: bool = True
 
 
 class XpbdFoam:
@@ -144,6 +146,7 @@ class XpbdFoam:
         self._awake = np.zeros(len(polygons), dtype=bool)
         self._all_blocks = np.arange(len(polygons), dtype=np.int64)
         self._ranges: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self._work = contact.self_contact_work(int(np.diff(mesh.loop_ptr).max(initial=1)))
 
     def _init_material(self) -> None:
         s, mesh = self.settings, self.mesh
@@ -175,10 +178,11 @@ class XpbdFoam:
         self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
         self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
         self._friction = vb[:, 5].copy()
-        # Coulomb friction on the real weight, as a velocity change per substep of the
-        # mass-scaled vertex: mu g h (rho_real / rho_sim).
+        # Coulomb friction on the real weight N = rho_real g height (vertex area), as the
+        # displacement its force gives the mass-scaled vertex over a substep:
+        # mu N h^2 / m = mu g h^2 (rho_real / rho_sim).
         rho_sim = (vb[:, 2] / (1.0 - vb[:, 3] ** 2)) * s.dt**2 / (s.kh**2 * s.spacing**2)
-        self._table_dv = vb[:, 6] * G_MM * s.dt * (1e-9 * vb[:, 8]) / rho_sim
+        self._table_dx = vb[:, 6] * G_MM * s.dt**2 * (1e-9 * vb[:, 8]) / rho_sim
         self._damping = vb[:, 4].copy()
 
     # ---------------------------------------------------------------- contract
@@ -204,17 +208,21 @@ class XpbdFoam:
         """Vertex positions ``(n, 2)``, mm, in mesh order."""
         return self._x.copy()
 
-    def move(self, goal: np.ndarray, turn: float, steps: int = 1) -> float:
+    def move(self, goal: np.ndarray, turn: float, steps: int = 1, duration: float = 0.0) -> float:
         """Drive the robot in a straight line in ``(x, y, theta)`` to ``goal`` (mm) turned
-        by ``turn`` (rad), then settle. ``steps`` (the backend's step count) is accepted
-        for the contract; the substeps follow from ``max_travel``. Returns simulated s."""
+        by ``turn`` (rad), then settle. The move takes at least ``duration`` s (the
+        robot's bounded speed: the sim backend passes ``steps`` times its step) and as
+        many substeps as keep any robot point under ``max_travel`` per substep; so the
+        robot goes at most ``max_travel / dt`` (50 mm/s) and slower when ``duration``
+        says so. ``steps`` is the engine contract's and is not used. Returns simulated s."""
         s = self.settings
         start = self._pose.copy()
         end = np.array([float(goal[0]), float(goal[1]), start[2] + float(turn)])
-        if not np.all(np.isfinite(end)):
-            raise BackendError(f"xpbd: move needs a finite goal and turn, got {np.asarray(goal).tolist()!r}, {turn!r}")
+        if not np.all(np.isfinite(end)) or not math.isfinite(duration) or duration < 0.0:
+            raise BackendError(f"xpbd: move needs a finite goal, turn and duration >= 0, got "
+                               f"{np.asarray(goal).tolist()!r}, {turn!r}, {duration!r}")
         travel = max(float(np.hypot(*(end[:2] - start[:2]))), abs(float(turn)) * self._reach)
-        n_move = max(1, math.ceil(travel / s.max_travel - 1e-9))
+        n_move = max(1, math.ceil(travel / s.max_travel - 1e-9), math.ceil(duration / s.dt - 1e-9))
         t = self._run(start, end, n_move, s.settle_steps)
         self._pose = end
         return t
@@ -311,12 +319,12 @@ class XpbdFoam:
             pairs = np.array([(a, b) for a in blocks for b in blocks if a < b and ov[a, b]], dtype=np.int64)
             force = np.zeros(3)
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
-                     self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dv,
+                     self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dx,
                      self._damping, verts, tris, blocks,
-                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, self.robot,
+                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
                      n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
-                     len(self.polygons), force)
+                     len(self.polygons), s.spacing, self._work, force)
             self._force = force
             self._check(verts)
             self._sleep(blocks, start, end)
@@ -383,9 +391,9 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dv, damping,
-             verts, tris, blocks, pairs, loop_ptr, loop_idx, robot_local, corners_local, pose0, pose1,
-             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, force_out):
+def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
+             verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
+             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, cell, work, force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
     ``(x, y, theta)``, then ``n_settle`` with it still, over the active ``verts``,
     ``tris``, ``blocks``. Leaves the last substep's contact sum (kg mm) in ``force_out``."""
@@ -429,15 +437,18 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
                 i = verts[k]
                 w_free[i] = 0.0 if held[i] else w[i]
             cons.project_floor(x, w_free, tri, dminv, tris, j_min)
+            if it == iterations + untangle - 1:
+                contact.table_friction(x, xp, w, verts, table_dx)
             _update_boxes(x, loop_ptr, loop_idx, blocks, box)
             contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
+            if self_contact:
+                contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
             contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth, pose, force,
                                   held)
             contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
         for k in range(verts.shape[0]):
             i = verts[k]
             v[i, 0], v[i, 1] = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
-        contact.table_friction(v, verts, table_dv)
         for k in range(verts.shape[0]):
             i = verts[k]
             v[i, 0] *= 1.0 - damping[i]
