@@ -265,3 +265,11 @@ def test_common_random_numbers_run_r_has_one_seed_for_every_controller(quick_log
         assert {seeds[(c, i)] for c in CONTROLLERS} == {experiment.run_seed(s.seed, i)}
     assert seeds[(CONTROLLERS[0], 0)] != seeds[(CONTROLLERS[0], 1)]
     assert experiment.run_seed(s.seed, 0) != experiment.run_seed(s.seed + 1, 0)
+
+
+def test_tasks_go_run_by_run_so_a_stopped_experiment_holds_whole_pairs(tmp_path):
+    s = load_scenario(ROOT / "scenarios" / "quick.yaml")
+    tasks = experiment.tasks_for(s, tmp_path, s.controllers, 3, s.seed)
+    names = [c.name for c in s.controllers]
+    assert [(t.run, t.controller.name) for t in tasks] == [(r, n) for r in range(3) for n in names]
+    assert len({t.seed for t in tasks[: len(names)]}) == 1  # one run: one seed for every controller

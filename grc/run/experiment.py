@@ -88,10 +88,13 @@ def experiment_dir(out: Path, scenario: Scenario) -> Path:
 def tasks_for(scenario: Scenario, out: Path, controllers: tuple[ControllerSpec, ...], runs: int, base_seed: int) -> list[Task]:
     from grc.logs import run_path
 
+    # Run by run, every controller of a run together: an experiment stopped half-way holds
+    # whole pairs for the paired statistics, and a worker's calibration cache (run r of
+    # every controller calibrates on the same frames) hits within a run.
     return [
         Task(c, r, run_seed(base_seed, r), run_path(out, scenario.name, c.name, r))
-        for c in controllers
         for r in range(runs)
+        for c in controllers
     ]
 
 
