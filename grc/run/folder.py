@@ -17,6 +17,7 @@ import functools
 import json
 import os
 import socket
+import stat
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -182,12 +183,23 @@ class Lock:
         return BusyError(f"{self.path.parent} is being written by grc PID {holder.pid}{where}; wait for it to "
                          f"finish (or remove {self.path} if that process is gone)")
 
+    def _not_a_lock(self, why: str) -> UsageError:
+        return UsageError(f"{self.path} {why}; not used as the lock, nothing written (remove it if it is not "
+                          "yours)")
+
     def acquire(self) -> "Lock":
         for _ in range(5):
-            try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:  # never through a link: the file at the end of one is not ours to truncate
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
             except OSError as e:
+                if e.errno == errno.ELOOP:
+                    raise self._not_a_lock("is a symbolic link") from None
                 raise output_error(e, self.path) from None
+            info = os.fstat(fd)
+            if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+                os.close(fd)
+                raise self._not_a_lock("is not a plain file" if not stat.S_ISREG(info.st_mode)
+                                       else "is a hard link to another file")
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
