@@ -190,6 +190,8 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
     from grc import plan as plans
 
     for path, flag in ((out, "--out"), (png, "--png")):
+        if path is not None and os.path.exists(path) and not path.is_file():
+            raise UsageError(f"{flag} {path}: exists and is not a regular file; not replaced")
         if path is not None and not force and os.path.lexists(path):
             raise UsageError(f"{path}: exists; not overwritten (pass --force to replace it, or {flag} elsewhere)")
 

@@ -36,3 +36,32 @@ def test_a_lock_file_that_links_to_a_users_file_never_writes_that_file(tmp_path,
         assert not precious.exists()  # not created through the link
     else:
         assert precious.read_text() == "my notes\n"
+
+
+# ---------------------------------------------------------------- --out FILE --force onto what is not a file
+
+
+def _fifo(path):
+    os.mkfifo(path)
+    return path
+
+
+def test_write_atomic_never_replaces_a_fifo_or_device_even_when_forced(tmp_path):
+    """``grc plan --out /dev/stdout --force`` (or any device / FIFO) replaced the node
+    itself with a regular file (as root: /dev/null gone for everyone)."""
+    node = _fifo(tmp_path / "pipe")
+    with pytest.raises(GrcError) as err:
+        folder.write_atomic(node, "{}")
+    assert err.value.exit_code == 2 and "pipe" in str(err.value)
+    assert stat.S_ISFIFO(os.lstat(node).st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe"]
+
+
+def test_plan_out_and_png_forced_onto_a_fifo_refuse_and_keep_it(tmp_path):
+    for flag in ("--out", "--png"):
+        node = _fifo(tmp_path / f"pipe{flag}")
+        r = CliRunner().invoke(main, ["plan", "quick", flag, str(node), "--force"])
+        assert r.exit_code == 2, r.output
+        assert "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+        assert stat.S_ISFIFO(os.lstat(node).st_mode)
+

@@ -49,9 +49,13 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> None:
     """Write ``data`` to ``path`` whole or not at all: ``.part`` + fsync + rename.
 
     On any error (read-only folder, full disk) the ``.part`` file is removed and an
-    ``OutputError`` (or ``UsageError`` for a path that cannot be a folder) is raised.
+    ``OutputError`` (or ``UsageError`` for a path that cannot be a folder) is raised. A
+    ``path`` that is a FIFO, a device or a folder (or a link to one) is refused
+    (``UsageError``), never replaced by a regular file.
     """
     path = Path(path)
+    if os.path.exists(path) and not path.is_file():  # a FIFO, device or folder: replacing it is not writing it
+        raise UsageError(f"{path}: exists and is not a regular file; not replaced")
     make_dirs(path.parent)
     tmp = path.with_name(path.name + ".part")
     raw = data.encode("utf-8") if isinstance(data, str) else data
