@@ -194,6 +194,12 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
             raise UsageError(f"{flag} {path}: exists and is not a regular file; not replaced")
         if path is not None and not force and os.path.lexists(path):
             raise UsageError(f"{path}: exists; not overwritten (pass --force to replace it, or {flag} elsewhere)")
+    if png is not None:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        kind = png.suffix[1:].lower() or "png"
+        if kind not in FigureCanvasBase.get_supported_filetypes():
+            raise UsageError(f"--png {png}: unknown image format {kind!r} (use .png, .svg or .pdf)")
 
     ws = None
     if pareto is not None:

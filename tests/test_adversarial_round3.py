@@ -65,3 +65,13 @@ def test_plan_out_and_png_forced_onto_a_fifo_refuse_and_keep_it(tmp_path):
         assert "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
         assert stat.S_ISFIFO(os.lstat(node).st_mode)
 
+
+def test_plan_png_with_an_unknown_format_is_bad_input_before_anything_is_written(tmp_path):
+    """``grc plan --png p.bogus --out p.json``: a matplotlib ValueError traceback (exit 1),
+    after p.json had been written."""
+    r = CliRunner().invoke(main, ["plan", "quick", "--out", str(tmp_path / "p.json"),
+                                  "--png", str(tmp_path / "p.bogus")])
+    assert r.exit_code == 2, r.output
+    assert "--png" in r.output and len(r.output.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
