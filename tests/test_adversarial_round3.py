@@ -75,3 +75,19 @@ def test_plan_png_with_an_unknown_format_is_bad_input_before_anything_is_written
     assert "--png" in r.output and len(r.output.strip().splitlines()) == 1
     assert list(tmp_path.iterdir()) == []
 
+
+def test_plan_png_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+    """A full disk (ENOSPC from savefig) was a PIL traceback."""
+    import errno
+
+    from matplotlib.figure import Figure
+
+    def full(self, fname, *a, **k):
+        open(fname, "wb").close()  # as a real full disk does: the file exists, then the write fails
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Figure, "savefig", full)
+    r = CliRunner().invoke(main, ["plan", "quick", "--png", str(tmp_path / "p.png")])
+    assert r.exit_code == 1, r.output
+    assert "Traceback" not in r.output and "No space left" in r.output.strip().splitlines()[-1]
+    assert list(tmp_path.iterdir()) == []

@@ -8,6 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
+from grc.core.errors import OutputError
 from grc.core.geometry import transform_points
 
 
@@ -27,6 +28,8 @@ def _save(plt, fig, path: Path) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
         os.replace(tmp, path)
+    except OSError as err:  # a full or read-only disk: one line, not PIL's traceback
+        raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
     finally:
         plt.close(fig)
         tmp.unlink(missing_ok=True)
