@@ -91,3 +91,85 @@ def test_plan_png_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkey
     assert r.exit_code == 1, r.output
     assert "Traceback" not in r.output and "No space left" in r.output.strip().splitlines()[-1]
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- a flipped byte in a finished log
+
+
+def _record_offsets(data):
+    """(offset, opcode) of every record of a finished MCAP, in file order."""
+    import struct
+
+    pos, found = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        found.append((pos, opcode))
+        if opcode == 2:  # footer
+            break
+        pos += 9 + length
+    return found
+
+
+@pytest.fixture(scope="module")
+def finished_log(tmp_path_factory):
+    from test_logs import write_run
+
+    path = tmp_path_factory.mktemp("flip") / "run-000.mcap"
+    write_run(path, n_steps=12, chunk_size=2048)
+    return path.read_bytes()
+
+
+def _same_or_refused(read, data, reference):
+    import io
+    import json
+
+    from grc.core.errors import LogError
+
+    def key(r):
+        return json.dumps([r.meta, r.plan, r.steps, r.summary, r.truth, r.replans], sort_keys=True, default=str)
+
+    try:
+        got = read(io.BytesIO(data))
+    except LogError:
+        return True
+    return key(got) == key(reference)
+
+
+def _flips(data):
+    """Where one flipped bit does the most harm, for every record: its opcode, its length
+    (a middle and the top byte: a huge or an overflowing length) and its first fields
+    (ids, a topic's first characters, a chunk's sizes)."""
+    for pos, _ in _record_offsets(data):
+        yield from ((pos, 0), (pos, 7), (pos + 5, 7), (pos + 8, 7))
+        yield from ((off, 0) for off in range(pos + 9, min(pos + 25, len(data)), 4))
+
+
+@pytest.mark.parametrize("reader", ["read_whole", "read_run"])
+def test_a_flipped_bit_in_any_record_is_refused_or_harmless(finished_log, reader):
+    """A flipped bit in a chunk index (opcode 8 -> 9) or a channel record of the summary
+    section (outside every chunk CRC) made the indexed reader skip a chunk, or file its
+    messages under another topic, silently: read_whole (what --resume trusts as complete)
+    and read_run (what the report reads) returned a log missing steps or truth. A
+    flipped length or id raised OverflowError / MemoryError / KeyError (a traceback in
+    --resume and the report) instead of LogError."""
+    from grc.logs import reader as logs_reader
+
+    read = getattr(logs_reader, reader)
+    data = finished_log
+    reference = read(io_bytes(data))
+    bad = []
+    for off, bit in _flips(data):
+        flipped = bytearray(data)
+        flipped[off] ^= 1 << bit
+        try:
+            if not _same_or_refused(read, bytes(flipped), reference):
+                bad.append((off, bit, "different"))
+        except Exception as err:  # noqa: BLE001 - any other exception is the defect
+            bad.append((off, bit, type(err).__name__))
+    assert bad == []
+
+
+def io_bytes(data):
+    import io
+
+    return io.BytesIO(data)

@@ -12,6 +12,7 @@ import json
 import os
 import stat
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -35,7 +36,10 @@ try:  # the errors a damaged (not merely truncated) record can raise while parsi
     from zstandard import ZstdError as _ZstdError
 except ImportError:  # pragma: no cover - zstandard ships with mcap's default extras
     _ZstdError = McapError
-CORRUPT = (McapError, struct.error, ValueError, RuntimeError, _ZstdError)
+# A flipped length or id also raises OverflowError (a length past ssize_t), MemoryError (a
+# length that cannot be allocated), KeyError / IndexError (an id that names nothing).
+CORRUPT = (McapError, struct.error, ValueError, RuntimeError, _ZstdError, OverflowError, MemoryError, KeyError,
+           IndexError)
 
 
 def regular_file(path: str | os.PathLike[str]) -> Path:
@@ -123,6 +127,31 @@ def has_footer(stream: IO[bytes]) -> bool:
     )
 
 
+def summary_intact(stream: IO[bytes]) -> bool:
+    """Whether the summary section (the index) of a stream with a footer matches the
+    footer's ``summary_crc`` (True when the writer recorded none).
+
+    The index is outside every chunk's CRC: one flipped byte in a chunk index or a
+    channel record there made the indexed reader skip a chunk's messages, or file them
+    under another topic, without an error. A damaged index is not used; the file is
+    streamed (every chunk CRC-checked) instead.
+    """
+    size = stream.seek(0, io.SEEK_END)
+    footer = size - len(MAGIC) - 9 - FOOTER_LEN
+    stream.seek(footer + 9)
+    summary_start, _, crc = struct.unpack("<QQI", stream.read(FOOTER_LEN))
+    if crc == 0:
+        stream.seek(0)
+        return True
+    if not len(MAGIC) <= summary_start <= footer:
+        stream.seek(0)
+        return False
+    stream.seek(summary_start)
+    covered = stream.read(footer + 9 + 16 - summary_start)  # through the footer's summary_offset_start
+    stream.seek(0)
+    return zlib.crc32(covered) == crc
+
+
 def complete_prefix(data: bytes) -> int:
     """Byte length of the longest prefix made of whole records (stops after the footer)."""
     pos = len(MAGIC)
@@ -170,7 +199,7 @@ class Raw:
 def raw(stream: IO[bytes], name: str, topics: Iterable[str] | None) -> Raw:
     """The raw messages on ``topics`` (None: all), through the index if there is one."""
     wanted = None if topics is None else set(topics)
-    if has_footer(stream):
+    if has_footer(stream) and summary_intact(stream):
         try:
             found = raw_indexed(stream, wanted)
         except CORRUPT as err:
