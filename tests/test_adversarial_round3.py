@@ -173,3 +173,57 @@ def io_bytes(data):
     import io
 
     return io.BytesIO(data)
+
+
+# ---------------------------------------------------------------- a report killed half-way
+
+
+def _dead_pid():
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_a_report_killed_half_way_leaves_no_stage_that_outlives_the_next_report(tmp_path):
+    """SIGKILL of ``grc report --out D`` left ``D/.D.XXXX.writing`` (half a report) behind,
+    and every later kill added one: the user's folder filled with hidden half-reports.
+    The next report removes the stages of writers that are gone; a live writer's stays."""
+    import subprocess
+    import sys
+
+    from grc.report.staging import staged_folder
+
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "mine.txt").write_text("user file")
+    killed = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time\n"
+        "from grc.report.staging import staged_folder\n"
+        "with staged_folder(sys.argv[1], replace=True) as stage:\n"
+        "    (stage / 'index.html').write_text('half')\n"
+        "    print('staged', flush=True)\n"
+        "    time.sleep(60)\n"), str(out)], stdout=subprocess.PIPE, text=True)
+    assert killed.stdout.readline().strip() == "staged"
+    live = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time\n"
+        "from grc.report.staging import staged_folder\n"
+        "with staged_folder(sys.argv[1], replace=True) as stage:\n"
+        "    print('staged', flush=True)\n"
+        "    time.sleep(60)\n"), str(out)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert live.stdout.readline().strip() == "staged"
+        killed.kill()
+        killed.wait()
+        assert len([p for p in out.iterdir() if p.name.endswith(".writing")]) == 2
+        with staged_folder(out, replace=True) as stage:
+            (stage / "index.html").write_text("whole")
+        left = sorted(p.name for p in out.iterdir())
+        assert "mine.txt" in left and (out / "index.html").read_text() == "whole"
+        assert len([n for n in left if n.endswith(".writing")]) == 1  # the live writer's, not the killed one's
+    finally:
+        live.kill()
+        live.wait()
+        killed.kill()

@@ -1,9 +1,10 @@
 """Writing a report folder whole or not at all, and never over a user's files unasked.
 
 A report is written into a hidden temporary folder in or beside its target
-(``.<name>.XXXX.writing``); only when every file is written is it moved into place: renamed
-as a whole when the target does not exist yet, else file by file (``os.replace``, atomic
-per file), so a failure half-way (a figure that cannot be drawn, a full disk, Ctrl-C)
+(``.<name>.<PID>.XXXX.writing``; one left by a killed writer is removed by the next
+report there); only when every file is written is it moved into place: renamed as a
+whole when the target does not exist yet, else file by file (``os.replace``, atomic per
+file), so a failure half-way (a figure that cannot be drawn, a full disk, Ctrl-C)
 leaves the target as it was. A target that already holds a file the report writes is
 refused (``ReportInputError``, exit 2) unless ``replace`` is given (``--force``, or the
 default ``<logdir>/report``, which grc owns and regenerates).
@@ -20,6 +21,7 @@ from pathlib import Path
 
 from grc.core.errors import ReportInputError
 
+STAGE_SUFFIX = ".writing"
 MARKER = "index.html"  # every report writes it: its presence means "a report is there"
 
 
@@ -65,7 +67,8 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
     home = out if out.is_dir() else out.parent  # inside an existing folder: its parent may be read-only
     try:
         home.mkdir(parents=True, exist_ok=True)
-        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".writing", dir=home))
+        _remove_dead_stages(home, out.name)
+        stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=STAGE_SUFFIX, dir=home))
     except OSError as err:
         raise ReportInputError(f"{out}: cannot create the report folder: {err.strerror or err}") from None
     try:
@@ -78,6 +81,33 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
         raise ReportInputError(f"{out}: cannot write the report: {err.strerror or err}") from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def _writer_gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:
+        return False  # alive, someone else's
+    return False
+
+
+def _remove_dead_stages(home: Path, name: str) -> None:
+    """Remove the stages left in ``home`` by report writers that were killed
+    (``.<name>.<PID>.XXXX.writing`` whose PID no longer runs): a SIGKILL skips the
+    ``finally`` that removes them, and each kill would leave one more half report."""
+    prefix = f".{name}."
+    try:
+        entries = list(os.scandir(home))
+    except OSError:
+        return
+    for entry in entries:
+        if not (entry.name.startswith(prefix) and entry.name.endswith(STAGE_SUFFIX)):
+            continue
+        pid = entry.name[len(prefix):].split(".", 1)[0]
+        if pid.isdigit() and entry.is_dir(follow_symlinks=False) and _writer_gone(int(pid)):
+            shutil.rmtree(entry.path, ignore_errors=True)
 
 
 def _place(stage: Path, out: Path, names: list[str]) -> None:
