@@ -296,5 +296,26 @@ main.add_command(sweep)
 main.add_command(report)
 main.add_command(check)
 
+
+def _name_the_command(command: click.Command) -> None:
+    """Attach the command's context to the usage errors its option parser raises without
+    one ('Option --out requires an argument'), so ``_one_line`` can name the command."""
+    parse = command.parse_args
+
+    def parse_args(ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return parse(ctx, args)
+        except click.UsageError as err:
+            if err.ctx is None:
+                err.ctx = ctx
+            raise
+
+    command.parse_args = parse_args  # type: ignore[method-assign]
+    for sub in getattr(command, "commands", {}).values():
+        _name_the_command(sub)
+
+
+_name_the_command(main)
+
 if __name__ == "__main__":  # pragma: no cover
     main()

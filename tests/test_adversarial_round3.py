@@ -227,3 +227,19 @@ def test_a_report_killed_half_way_leaves_no_stage_that_outlives_the_next_report(
         live.kill()
         live.wait()
         killed.kill()
+
+
+# ---------------------------------------------------------------- one-line usage errors
+
+
+@pytest.mark.parametrize("args, where", [
+    (["run", "--out"], "grc run"), (["plan", "quick", "--out"], "grc plan"), (["report", "--out"], "grc report"),
+    (["sweep", "quick", "--set"], "grc sweep"), (["logs", "recover", "x.mcap", "--out"], "grc logs recover"),
+    (["check", "d", "--baseline"], "grc check")])
+def test_an_option_missing_its_value_names_the_command(args, where):
+    """'Option --out requires an argument' came without the command ('Error: Option ...'),
+    unlike every other usage error ('Error: grc run: ...')."""
+    r = CliRunner().invoke(main, args, prog_name="grc")
+    assert r.exit_code == 2
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"Error: {where}: "), lines
