@@ -243,3 +243,25 @@ def test_an_option_missing_its_value_names_the_command(args, where):
     assert r.exit_code == 2
     lines = r.output.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"Error: {where}: "), lines
+
+
+# ---------------------------------------------------------------- sweep values given twice
+
+
+@pytest.mark.parametrize("axis", ["start=[0.12, 0.025, 0],[0.12, 0.025, 0.0]", "k={a: 1},{a: 1.0}",
+                                  "k=[[1, 2]],[[1.0, 2e0]]", "k=0,-0.0"])
+def test_a_sweep_value_given_twice_inside_a_list_or_mapping_is_refused(axis):
+    """1 vs 1.0 was refused, but [0, 1] vs [0.0, 1] (a start pose, a rect) and
+    {a: 1} vs {a: 1.0} were not: the same point ran twice under two names."""
+    from grc.core.settings import FieldError
+    from grc.run.sweep import parse_grid
+
+    with pytest.raises(FieldError, match="given twice"):
+        parse_grid((axis,))
+
+
+def test_sweep_values_that_differ_are_kept():
+    from grc.run.sweep import parse_grid
+
+    grid = parse_grid(("k=[1, 2],[2, 1],[1, true],{a: 1},{b: 1},1,true",))
+    assert len(grid["k"]) == 7

@@ -81,10 +81,19 @@ def parse_grid(assignments: tuple[str, ...]) -> dict[str, list[tuple[str, Any]]]
 
 
 def _same_value(value: Any) -> str:
-    """A key equal for values that make the same scenario: 1, 1.0 and 1e0 alike (not True)."""
+    """A key equal for values that make the same scenario: 1, 1.0 and 1e0 alike (not True),
+    0 and -0.0 alike, at any depth of a list or mapping ([0, 1] and [0.0, 1e0])."""
+    return json.dumps(_numbers_as_floats(value), sort_keys=True, default=str)
+
+
+def _numbers_as_floats(value: Any) -> Any:
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        return f"number:{float(value)!r}"
-    return json.dumps(value, sort_keys=True, default=str)
+        return {"number": repr(float(value) + 0.0)}  # + 0.0: -0.0 is 0.0
+    if isinstance(value, (list, tuple)):
+        return [_numbers_as_floats(v) for v in value]
+    if isinstance(value, dict):
+        return {str(k): _numbers_as_floats(v) for k, v in value.items()}
+    return value
 
 
 def points(grid: dict[str, list[tuple[str, Any]]]) -> list[Point]:
