@@ -265,3 +265,23 @@ def test_sweep_values_that_differ_are_kept():
 
     grid = parse_grid(("k=[1, 2],[2, 1],[1, true],{a: 1},{b: 1},1,true",))
     assert len(grid["k"]) == 7
+
+
+def test_report_force_over_a_folder_named_like_a_report_file_moves_nothing(tmp_path):
+    """--force into a folder where a report file's name is a user's folder (summary.md/):
+    the files sorted before it were already moved in (claims.csv replaced, index.html
+    written) when the move failed; the error said the report was not written."""
+    from grc.core.errors import ReportInputError
+    from grc.report.staging import staged_folder
+
+    out = tmp_path / "rep"
+    (out / "summary.md").mkdir(parents=True)
+    (out / "summary.md" / "mine.txt").write_text("user file")
+    (out / "claims.csv").write_text("old report")
+    with pytest.raises(ReportInputError, match="summary.md"):
+        with staged_folder(out, replace=True) as stage:
+            for name in ("claims.csv", "index.html", "summary.md", "zz.csv"):
+                (stage / name).write_text("new")
+    assert (out / "claims.csv").read_text() == "old report"
+    assert sorted(p.name for p in out.iterdir()) == ["claims.csv", "summary.md"]
+    assert (out / "summary.md" / "mine.txt").read_text() == "user file"

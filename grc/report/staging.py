@@ -76,11 +76,22 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
         names = sorted(p.name for p in stage.iterdir())
         if not replace:
             refuse_existing(out, names)
+        _refuse_non_files(out, names)
         _place(stage, out, names)
     except OSError as err:
         raise ReportInputError(f"{out}: cannot write the report: {err.strerror or err}") from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def _refuse_non_files(out: Path, names: list[str]) -> None:
+    """Refuse, before anything is moved, a report name that is a folder (or a FIFO, a
+    device) in ``out``: the move would fail there half-way, some files already replaced."""
+    for name in names:
+        target = out / name
+        if os.path.lexists(target) and not target.is_symlink() and not target.is_file():
+            raise ReportInputError(f"{target}: exists and is not a file; not replaced (move it away, or --out "
+                                   "elsewhere)")
 
 
 def _writer_gone(pid: int) -> bool:
