@@ -285,3 +285,22 @@ def test_report_force_over_a_folder_named_like_a_report_file_moves_nothing(tmp_p
     assert (out / "claims.csv").read_text() == "old report"
     assert sorted(p.name for p in out.iterdir()) == ["claims.csv", "summary.md"]
     assert (out / "summary.md" / "mine.txt").read_text() == "user file"
+
+
+def test_a_report_onto_a_full_disk_is_a_failure_not_bad_input(tmp_path, monkeypatch):
+    """A full disk while placing the report was ReportInputError (exit 2, 'bad input');
+    a full or read-only disk is exit 1 (OutputError), as for grc run and grc plan."""
+    import errno
+
+    from grc.core.errors import OutputError
+    from grc.report import staging
+
+    def full(*a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(staging, "_place", full)
+    with pytest.raises(OutputError, match="No space left") as err:
+        with staging.staged_folder(tmp_path / "rep", replace=False) as stage:
+            (stage / "index.html").write_text("x")
+    assert err.value.exit_code == 1
+    assert list(tmp_path.iterdir()) == []

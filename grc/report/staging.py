@@ -12,6 +12,7 @@ default ``<logdir>/report``, which grc owns and regenerates).
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -19,7 +20,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from grc.core.errors import ReportInputError
+from grc.core.errors import OutputError, ReportInputError
 
 STAGE_SUFFIX = ".writing"
 MARKER = "index.html"  # every report writes it: its presence means "a report is there"
@@ -70,7 +71,7 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
         _remove_dead_stages(home, out.name)
         stage = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=STAGE_SUFFIX, dir=home))
     except OSError as err:
-        raise ReportInputError(f"{out}: cannot create the report folder: {err.strerror or err}") from None
+        raise _write_error(out, err, "cannot create the report folder") from None
     try:
         yield stage
         names = sorted(p.name for p in stage.iterdir())
@@ -79,9 +80,18 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
         _refuse_non_files(out, names)
         _place(stage, out, names)
     except OSError as err:
-        raise ReportInputError(f"{out}: cannot write the report: {err.strerror or err}") from None
+        raise _write_error(out, err) from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+def _write_error(out: Path, err: OSError, what: str = "cannot write the report") -> Exception:
+    """A path that cannot be a folder is bad input (exit 2); a full or read-only disk is
+    a failure (``OutputError``, exit 1)."""
+    why = err.strerror or str(err)
+    if err.errno in (errno.ENOTDIR, errno.EEXIST, errno.EISDIR, errno.ENAMETOOLONG):
+        return ReportInputError(f"{out}: {what}: {why}")
+    return OutputError(f"{out}: {what}: {why}")
 
 
 def _refuse_non_files(out: Path, names: list[str]) -> None:
