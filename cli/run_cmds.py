@@ -8,6 +8,7 @@ one progress bar; Ctrl-C stops between states and prints the command that resume
 from __future__ import annotations
 
 import contextlib
+import math
 import shlex
 from concurrent.futures.process import BrokenProcessPool
 import sys
@@ -109,11 +110,19 @@ def execution_options(f):
         click.option("--camera-every", type=click.IntRange(min=0), default=10, show_default=True,
                      help="Log a camera frame every K states (0: none)."),
         click.option("--timeout", type=click.FloatRange(min=0, min_open=True), default=600.0, show_default=True,
-                     help="Abort an execution after this many wall seconds."),
+                     callback=_finite, help="Abort an execution after this many wall seconds."),
         click.option("--quiet", "-q", is_flag=True, help="No progress bar or progress lines."),
     ]):
         f = decorator(f)
     return f
+
+
+def _finite(ctx: click.Context, param: click.Parameter, value: float | None) -> float | None:
+    """NaN passes ``FloatRange`` (it compares False with the bound) and NaN or inf would be
+    written into options.json as ``NaN`` / ``Infinity``, which is not JSON."""
+    if value is not None and not math.isfinite(value):
+        raise click.BadParameter(f"{value!r} is not a finite number of seconds")
+    return value
 
 
 def _check_executor(opts: dict) -> None:

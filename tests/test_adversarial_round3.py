@@ -304,3 +304,20 @@ def test_a_report_onto_a_full_disk_is_a_failure_not_bad_input(tmp_path, monkeypa
             (stage / "index.html").write_text("x")
     assert err.value.exit_code == 1
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- run options that are not numbers
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "1e309"])
+@pytest.mark.parametrize("command", ["run", "sweep"])
+def test_a_timeout_that_is_not_a_finite_number_is_refused_before_anything_is_written(tmp_path, command, value):
+    """--timeout nan passed click's FloatRange (NaN compares False with the bound), ran,
+    and wrote '"timeout": NaN' into options.json (not JSON); inf wrote 'Infinity'."""
+    args = [command, "quick", "--out", str(tmp_path / "out"), "--runs", "1", "--timeout", value]
+    if command == "sweep":
+        args += ["--set", "perception.influence=0.001,0.002"]
+    r = CliRunner().invoke(main, args, prog_name="grc")
+    assert r.exit_code == 2, r.output
+    assert "--timeout" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
