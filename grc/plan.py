@@ -115,6 +115,9 @@ def pareto_front(scenario: Scenario, ws: Sequence[float]) -> list[Plan]:
     return [to_plan(p, volume, scenario, {}) for p in paths]
 
 
+MAX_PARETO_WEIGHTS = 1001  # weights of one --pareto sweep (0:1:1001 is a step of 0.001)
+
+
 def parse_sweep(text: str) -> list[float]:
     """``"0:1:21"`` -> 21 evenly spaced weights from 0 to 1 inclusive.
 
@@ -127,6 +130,8 @@ def parse_sweep(text: str) -> list[float]:
     lo, hi, n = float(parts[0]), float(parts[1]), int(parts[2])
     if not (0 <= lo <= 1 and 0 <= hi <= 1) or n < 1:
         raise ValueError("weights must lie in [0, 1] and COUNT must be >= 1")
+    if n > MAX_PARETO_WEIGHTS:  # each is a whole plan (about a second): 10^8 of them never end
+        raise ValueError(f"COUNT {n} is more than {MAX_PARETO_WEIGHTS} weights (grc.plan.MAX_PARETO_WEIGHTS)")
     return [float(v) for v in np.linspace(lo, hi, n)]
 
 
