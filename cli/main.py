@@ -176,12 +176,20 @@ def scenarios_schema() -> None:
 # ---------------------------------------------------------------- plan
 
 
+def _not_nan(value: float | None) -> float | None:
+    """NaN passes ``FloatRange`` (it compares False with both bounds)."""
+    if value is not None and value != value:
+        raise click.BadParameter("nan is not a number in [0, 1]")
+    return value
+
+
 @main.command()
 @click.argument("scenario_file", metavar="SCENARIO")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the plan as JSON.")
 @click.option("--png", type=click.Path(dir_okay=False, path_type=Path), help="Draw the path over the model.")
 @click.option("--pareto", metavar="START:STOP:COUNT", help="Sweep the Pareto weight w, e.g. 0:1:21.")
-@click.option("-w", "weight", type=click.FloatRange(0, 1), help="Pareto weight (default: the scenario's).")
+@click.option("-w", "weight", type=click.FloatRange(0, 1), callback=lambda ctx, param, v: _not_nan(v),
+              help="Pareto weight (default: the scenario's).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", callback=parse_sets, help=SET_HELP)
 @click.option("--force", is_flag=True, help="Replace --out / --png if they exist.")
 def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None,

@@ -321,3 +321,17 @@ def test_a_timeout_that_is_not_a_finite_number_is_refused_before_anything_is_wri
     assert r.exit_code == 2, r.output
     assert "--timeout" in r.output and len(r.output.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
+
+
+# ---------------------------------------------------------------- grc plan's numbers
+
+
+@pytest.mark.parametrize("args", [["-w", "nan"], ["--pareto", "0:1:100000000"], ["--pareto", "0:1:1e9"]])
+def test_plan_refuses_a_nan_weight_and_an_unbounded_pareto_sweep(tmp_path, args):
+    """-w nan passed FloatRange(0, 1) and failed later as a PlanningError (exit 1, after
+    the scenario was planned); --pareto 0:1:100000000 planned 10^8 times with no output
+    (hours): the count is bounded like every other work a command line can ask for."""
+    r = CliRunner().invoke(main, ["plan", "quick", "--out", str(tmp_path / "p.json"), *args], prog_name="grc")
+    assert r.exit_code == 2, r.output
+    assert len(r.output.strip().splitlines()) == 1 and args[0] in r.output
+    assert list(tmp_path.iterdir()) == []
