@@ -335,3 +335,24 @@ def test_plan_refuses_a_nan_weight_and_an_unbounded_pareto_sweep(tmp_path, args)
     assert r.exit_code == 2, r.output
     assert len(r.output.strip().splitlines()) == 1 and args[0] in r.output
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_lock_released_between_open_and_check_is_taken_not_refused(tmp_path, monkeypatch):
+    """The holder unlinks grc.lock as it releases; a contender that opened the file just
+    before sees 0 links. That is a lock to take again, not 'a hard link' to refuse."""
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    (exp / folder.LOCK_NAME).write_text("")
+    real_open, calls = os.open, []
+
+    def open_then_released(path, flags, *mode):
+        fd = real_open(path, flags, *mode)
+        if not calls and str(path).endswith(folder.LOCK_NAME):
+            calls.append(path)
+            os.unlink(path)  # the holder's release, right after our open
+        return fd
+
+    monkeypatch.setattr(folder.os, "open", open_then_released)
+    with folder.Lock(exp) as lock:
+        assert lock.held and calls
+        assert folder.Holder.parse((exp / folder.LOCK_NAME).read_text()).pid == os.getpid()

@@ -199,8 +199,8 @@ class Lock:
                 if e.errno == errno.ELOOP:
                     raise self._not_a_lock("is a symbolic link") from None
                 raise output_error(e, self.path) from None
-            info = os.fstat(fd)
-            if not stat.S_ISREG(info.st_mode) or info.st_nlink != 1:
+            info = os.fstat(fd)  # 0 links is a lock just released (unlinked): taken again below
+            if not stat.S_ISREG(info.st_mode) or info.st_nlink > 1:
                 os.close(fd)
                 raise self._not_a_lock("is not a plain file" if not stat.S_ISREG(info.st_mode)
                                        else "is a hard link to another file")
