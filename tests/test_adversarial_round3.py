@@ -356,3 +356,17 @@ def test_a_lock_released_between_open_and_check_is_taken_not_refused(tmp_path, m
     with folder.Lock(exp) as lock:
         assert lock.held and calls
         assert folder.Holder.parse((exp / folder.LOCK_NAME).read_text()).pid == os.getpid()
+
+
+def test_write_atomic_never_writes_through_a_link_at_its_temporary_name(tmp_path):
+    """``plan.json.part`` as a symlink to a user's file: write_atomic opened it with
+    open(..., 'wb'), following the link, and truncated the user's file."""
+    precious = tmp_path / "precious.txt"
+    precious.write_text("my notes\n")
+    os.symlink(precious, tmp_path / "plan.json.part")
+    try:
+        folder.write_atomic(tmp_path / "plan.json", "{}")
+    except GrcError:
+        pass
+    assert precious.read_text() == "my notes\n"
+    assert (tmp_path / "plan.json.part").is_symlink()  # not ours to remove either

@@ -59,15 +59,16 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> None:
     make_dirs(path.parent)
     tmp = path.with_name(path.name + ".part")
     raw = data.encode("utf-8") if isinstance(data, str) else data
-    try:
-        with open(tmp, "wb") as f:
+    try:  # never through a link left at the temporary name: the file it names is not ours
+        with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o666), "wb") as f:
             f.write(raw)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as e:
         try:
-            tmp.unlink()
+            if not tmp.is_symlink():  # a link there was not ours (O_NOFOLLOW refused it): left as it was
+                tmp.unlink()
         except OSError:
             pass
         raise output_error(e, path) from None
