@@ -83,7 +83,8 @@ def test_plan_png_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkey
     from matplotlib.figure import Figure
 
     def full(self, fname, *a, **k):
-        open(fname, "wb").close()  # as a real full disk does: the file exists, then the write fails
+        if isinstance(fname, (str, os.PathLike)):
+            open(fname, "wb").close()  # as a real full disk does: the file exists, then the write fails
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(Figure, "savefig", full)
@@ -370,3 +371,15 @@ def test_write_atomic_never_writes_through_a_link_at_its_temporary_name(tmp_path
         pass
     assert precious.read_text() == "my notes\n"
     assert (tmp_path / "plan.json.part").is_symlink()  # not ours to remove either
+
+
+def test_plan_png_never_writes_through_or_removes_a_file_at_its_temporary_name(tmp_path):
+    """``grc plan --png p.png`` drew into ``.p.png.writing`` with savefig(path), through a
+    symlink there (the user's file overwritten by a PNG), and removed that name after."""
+    precious = tmp_path / "precious.txt"
+    precious.write_text("my notes\n")
+    os.symlink(precious, tmp_path / ".p.png.writing")
+    r = CliRunner().invoke(main, ["plan", "quick", "--png", str(tmp_path / "p.png")], prog_name="grc")
+    assert "Traceback" not in r.output
+    assert precious.read_text() == "my notes\n"
+    assert (tmp_path / ".p.png.writing").is_symlink()

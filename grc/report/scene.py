@@ -24,15 +24,22 @@ def _pyplot():
 def _save(plt, fig, path: Path) -> Path:
     """Save ``fig`` at ``path`` whole or not at all (a temporary file, then rename), and close it."""
     tmp = path.with_name(f".{path.name}.writing")
+    made = False
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
+        # created here or refused: never through a link, never over a file that was there
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666)
+        made = True
+        with open(fd, "wb") as f:
+            fig.savefig(f, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
         os.replace(tmp, path)
+        made = False
     except OSError as err:  # a full or read-only disk: one line, not PIL's traceback
         raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
+        if made:
+            tmp.unlink(missing_ok=True)
     return path
 
 
