@@ -383,3 +383,5 @@ def test_plan_png_never_writes_through_or_removes_a_file_at_its_temporary_name(t
     assert "Traceback" not in r.output
     assert precious.read_text() == "my notes\n"
     assert (tmp_path / ".p.png.writing").is_symlink()
+    assert r.exit_code == 0 and (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"  # drawn beside it
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".p.png.writing", "p.png", "precious.txt"]

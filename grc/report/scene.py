@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
@@ -21,15 +22,21 @@ def _pyplot():
     return plt
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _save(plt, fig, path: Path) -> Path:
     """Save ``fig`` at ``path`` whole or not at all (a temporary file, then rename), and close it."""
-    tmp = path.with_name(f".{path.name}.writing")
-    made = False
+    tmp, made = path, False
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        # created here or refused: never through a link, never over a file that was there
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o666)
-        made = True
+        # a new unique name (mkstemp: O_EXCL, no link followed), never a file that was there
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".writing", dir=path.parent)
+        tmp, made = Path(name), True
+        os.fchmod(fd, 0o666 & ~_umask())
         with open(fd, "wb") as f:
             fig.savefig(f, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
         os.replace(tmp, path)
