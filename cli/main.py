@@ -176,12 +176,20 @@ def scenarios_schema() -> None:
 # ---------------------------------------------------------------- plan
 
 
+def _not_nan(value: float | None) -> float | None:
+    """NaN passes ``FloatRange`` (it compares False with both bounds)."""
+    if value is not None and value != value:
+        raise click.BadParameter("nan is not a number in [0, 1]")
+    return value
+
+
 @main.command()
 @click.argument("scenario_file", metavar="SCENARIO")
 @click.option("--out", type=click.Path(dir_okay=False, path_type=Path), help="Write the plan as JSON.")
 @click.option("--png", type=click.Path(dir_okay=False, path_type=Path), help="Draw the path over the model.")
 @click.option("--pareto", metavar="START:STOP:COUNT", help="Sweep the Pareto weight w, e.g. 0:1:21.")
-@click.option("-w", "weight", type=click.FloatRange(0, 1), help="Pareto weight (default: the scenario's).")
+@click.option("-w", "weight", type=click.FloatRange(0, 1), callback=lambda ctx, param, v: _not_nan(v),
+              help="Pareto weight (default: the scenario's).")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE", callback=parse_sets, help=SET_HELP)
 @click.option("--force", is_flag=True, help="Replace --out / --png if they exist.")
 def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | None, weight: float | None,
@@ -190,8 +198,16 @@ def plan(scenario_file: str, out: Path | None, png: Path | None, pareto: str | N
     from grc import plan as plans
 
     for path, flag in ((out, "--out"), (png, "--png")):
+        if path is not None and os.path.exists(path) and not path.is_file():
+            raise UsageError(f"{flag} {path}: exists and is not a regular file; not replaced")
         if path is not None and not force and os.path.lexists(path):
             raise UsageError(f"{path}: exists; not overwritten (pass --force to replace it, or {flag} elsewhere)")
+    if png is not None:
+        from matplotlib.backend_bases import FigureCanvasBase
+
+        kind = png.suffix[1:].lower() or "png"
+        if kind not in FigureCanvasBase.get_supported_filetypes():
+            raise UsageError(f"--png {png}: unknown image format {kind!r} (use .png, .svg or .pdf)")
 
     ws = None
     if pareto is not None:
@@ -287,6 +303,27 @@ main.add_command(run)
 main.add_command(sweep)
 main.add_command(report)
 main.add_command(check)
+
+
+def _name_the_command(command: click.Command) -> None:
+    """Attach the command's context to the usage errors its option parser raises without
+    one ('Option --out requires an argument'), so ``_one_line`` can name the command."""
+    parse = command.parse_args
+
+    def parse_args(ctx: click.Context, args: list[str]) -> list[str]:
+        try:
+            return parse(ctx, args)
+        except click.UsageError as err:
+            if err.ctx is None:
+                err.ctx = ctx
+            raise
+
+    command.parse_args = parse_args  # type: ignore[method-assign]
+    for sub in getattr(command, "commands", {}).values():
+        _name_the_command(sub)
+
+
+_name_the_command(main)
 
 if __name__ == "__main__":  # pragma: no cover
     main()

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from grc.core.errors import OutputError
 from grc.core.geometry import transform_points
 
 
@@ -20,16 +22,31 @@ def _pyplot():
     return plt
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def _save(plt, fig, path: Path) -> Path:
     """Save ``fig`` at ``path`` whole or not at all (a temporary file, then rename), and close it."""
-    tmp = path.with_name(f".{path.name}.writing")
+    tmp, made = path, False
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(tmp, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
+        # a new unique name (mkstemp: O_EXCL, no link followed), never a file that was there
+        fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".writing", dir=path.parent)
+        tmp, made = Path(name), True
+        os.fchmod(fd, 0o666 & ~_umask())
+        with open(fd, "wb") as f:
+            fig.savefig(f, dpi=130, bbox_inches="tight", format=path.suffix[1:].lower() or "png")
         os.replace(tmp, path)
+        made = False
+    except OSError as err:  # a full or read-only disk: one line, not PIL's traceback
+        raise OutputError(f"cannot write {path}: {err.strerror or err}") from None
     finally:
         plt.close(fig)
-        tmp.unlink(missing_ok=True)
+        if made:
+            tmp.unlink(missing_ok=True)
     return path
 
 

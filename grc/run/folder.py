@@ -17,6 +17,7 @@ import functools
 import json
 import os
 import socket
+import stat
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -48,21 +49,26 @@ def write_atomic(path: str | os.PathLike[str], data: str | bytes) -> None:
     """Write ``data`` to ``path`` whole or not at all: ``.part`` + fsync + rename.
 
     On any error (read-only folder, full disk) the ``.part`` file is removed and an
-    ``OutputError`` (or ``UsageError`` for a path that cannot be a folder) is raised.
+    ``OutputError`` (or ``UsageError`` for a path that cannot be a folder) is raised. A
+    ``path`` that is a FIFO, a device or a folder (or a link to one) is refused
+    (``UsageError``), never replaced by a regular file.
     """
     path = Path(path)
+    if os.path.exists(path) and not path.is_file():  # a FIFO, device or folder: replacing it is not writing it
+        raise UsageError(f"{path}: exists and is not a regular file; not replaced")
     make_dirs(path.parent)
     tmp = path.with_name(path.name + ".part")
     raw = data.encode("utf-8") if isinstance(data, str) else data
-    try:
-        with open(tmp, "wb") as f:
+    try:  # never through a link left at the temporary name: the file it names is not ours
+        with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o666), "wb") as f:
             f.write(raw)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
     except OSError as e:
         try:
-            tmp.unlink()
+            if not tmp.is_symlink():  # a link there was not ours (O_NOFOLLOW refused it): left as it was
+                tmp.unlink()
         except OSError:
             pass
         raise output_error(e, path) from None
@@ -182,12 +188,23 @@ class Lock:
         return BusyError(f"{self.path.parent} is being written by grc PID {holder.pid}{where}; wait for it to "
                          f"finish (or remove {self.path} if that process is gone)")
 
+    def _not_a_lock(self, why: str) -> UsageError:
+        return UsageError(f"{self.path} {why}; not used as the lock, nothing written (remove it if it is not "
+                          "yours)")
+
     def acquire(self) -> "Lock":
         for _ in range(5):
-            try:
-                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:  # never through a link: the file at the end of one is not ours to truncate
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
             except OSError as e:
+                if e.errno == errno.ELOOP:
+                    raise self._not_a_lock("is a symbolic link") from None
                 raise output_error(e, self.path) from None
+            info = os.fstat(fd)  # 0 links is a lock just released (unlinked): taken again below
+            if not stat.S_ISREG(info.st_mode) or info.st_nlink > 1:
+                os.close(fd)
+                raise self._not_a_lock("is not a plain file" if not stat.S_ISREG(info.st_mode)
+                                       else "is a hard link to another file")
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
