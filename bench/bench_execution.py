@@ -41,7 +41,8 @@ def timings(logdir: Path) -> list[dict[str, float]]:
 def run_once(grc: str, scenario: str, controller: str, runs: int, out: Path, overrides: list[str]) -> float:
     start = time.perf_counter()
     sets = [arg for kv in overrides for arg in ("--set", kv)]
-    subprocess.run([grc, "run", scenario, "--runs", str(runs), "--controller", controller, "--workers", "1",
+    chosen = [] if controller == "all" else ["--controller", controller]
+    subprocess.run([grc, "run", scenario, "--runs", str(runs), *chosen, "--workers", "1",
                     "--out", str(out), "--quiet", *sets], check=True, capture_output=True)
     return time.perf_counter() - start
 
@@ -50,7 +51,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--grc", action="append", required=True, help="a grc executable (repeat to compare)")
     ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--controller", default="grc-one-step")
+    ap.add_argument("--controller", default="grc-one-step",
+                    help="one controller, or 'all': the scenario's, as an experiment runs them")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--rounds", type=int, default=2, help="alternations between the versions")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
