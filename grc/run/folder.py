@@ -104,7 +104,8 @@ def process_start(pid: int) -> str | None:
 
 
 def _is_grc(pid: int) -> bool:
-    """Whether ``pid`` runs grc (its command line mentions it); True when it cannot be told."""
+    """Whether ``pid`` runs grc: its command is the ``grc`` script or ``python -m grc``;
+    True when it cannot be told."""
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
             cmdline = f.read()
@@ -112,7 +113,21 @@ def _is_grc(pid: int) -> bool:
         return False
     except OSError:
         return True
-    return b"grc" in cmdline
+    return runs_grc(cmdline.split(b"\0"))
+
+
+def runs_grc(argv: list[bytes]) -> bool:
+    """Whether a command line runs grc. Not a substring test: a path that mentions grc
+    (a venv in ``/tmp/grc-ci-...``, a checkout) is not grc.
+
+    >>> runs_grc([b"/usr/bin/python3", b"/venv/bin/grc", b"run"]), runs_grc([b"python", b"-m", b"grc"])
+    (True, True)
+    >>> runs_grc([b"/tmp/grc-ci/bin/python", b"-c", b"import time"])
+    False
+    """
+    script = any(os.path.basename(arg) == b"grc" for arg in argv[:2])
+    module = any(a == b"-m" and b in (b"grc", b"grc.cli") for a, b in zip(argv, argv[1:]))
+    return script or module
 
 
 @dataclass(frozen=True)
