@@ -167,7 +167,7 @@ class PymunkFoam:
         body.velocity = (float(velocity[0]), float(velocity[1]))
         body.angular_velocity = spin
         for k in range(steps):
-            # The explosion guard reads every body's velocity, a third of a step's cost:
+            # The explosion guard reads every body's velocity, a fifth of a step's cost:
             # while driving it looks every GUARD_EVERY steps and at the last one, and
             # every settle step looks anyway (it needs the speed to stop).
             self._step(guard=(k + 1) % GUARD_EVERY == 0 or k + 1 == steps)
