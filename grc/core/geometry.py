@@ -177,7 +177,9 @@ def points_in_polygon(points, polygon) -> np.ndarray:
     x0, y0 = poly[:, 0], poly[:, 1]
     x1, y1 = _following(x0), _following(y0)
     straddles = (y0 <= y) != (y1 <= y)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # Only edges that do not straddle the point's row divide by zero or overflow (a nearly
+    # level edge far from it); ``straddles`` masks them out.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
     crossings = straddles & (x < x_cross)
     return (np.count_nonzero(crossings, axis=-1) % 2).astype(bool)
