@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from grc.core.errors import PlanningError
+from grc.core.jit import compiled
 
 __all__ = ["LatticePath", "lattice_distance", "plan_lattice", "pareto_sweep"]
 
@@ -271,7 +272,7 @@ def _plan(volume: np.ndarray, start, goal, w: float, heading_weight: float) -> L
     heading_sq = (heading_weight * np.minimum(dk, K - dk)) ** 2
     s = (start[2] * ny + start[1]) * nx + start[0]
     g = (goal[2] * ny + goal[1]) * nx + goal[0]
-    path, expanded = _kernel()(
+    path, expanded = _search_kernel()(
         flat, K, ny, nx, s, g, w, mdx, mdy, mdk, mlen, heading_sq.astype(np.float64), w == 1.0
     )
     if path.size == 0:
@@ -319,19 +320,6 @@ def _dominates(q: LatticePath, p: LatticePath) -> bool:
     no_worse = q.length <= p.length + tl and q.cost <= p.cost + tc
     better = q.length < p.length - tl or q.cost < p.cost - tc
     return no_worse and better
-
-
-_KERNEL = None
-
-
-def _kernel():
-    """The compiled search, built on first use so that importing grc stays light."""
-    global _KERNEL
-    if _KERNEL is None:
-        from numba import njit
-
-        _KERNEL = njit(cache=True, nogil=True)(_astar)
-    return _KERNEL
 
 
 def _astar(c, K, ny, nx, start, goal, w, mdx, mdy, mdk, mlen, heading_sq, lexicographic):
@@ -491,3 +479,6 @@ def _astar(c, K, ny, nx, start, goal, w, mdx, mdy, mdk, mlen, heading_sq, lexico
         path[i] = s
         s = parent[s]
     return path, expanded
+
+
+_search_kernel = compiled(_astar)  # the search, compiled on first use

@@ -35,6 +35,7 @@ from grc.backends.sim.lattice import (
 from grc.backends.sim.settings import SimSettings
 from grc.core.errors import BackendError
 from grc.core.geometry import nearest_on_boundary, points_in_polygon, transform_points, triangle_areas
+from grc.core.jit import compiled
 
 SPACE_DAMPING = 1e-6  # velocity fraction kept after one second of free motion
 _ROBOT, _CONTACT = 1, 2  # collision categories: particles collide with the robot only
@@ -283,18 +284,6 @@ class PymunkFoam:
 
 # ---------------------------------------------------------------------- the glue's geometry
 
-_RESEAT = None
-
-
-def _reseat_kernel():
-    """``reseat_moves`` compiled on first use (numba, cached on disk like the planner's)."""
-    global _RESEAT
-    if _RESEAT is None:
-        from numba import njit
-
-        _RESEAT = njit(cache=True, nogil=True)(reseat_moves)
-    return _RESEAT
-
 
 def reseat_moves(rest: np.ndarray, pos: np.ndarray, body: np.ndarray, radius: float,
                  tolerance: float) -> tuple[np.ndarray, np.ndarray]:
@@ -375,3 +364,6 @@ def reseat_moves(rest: np.ndarray, pos: np.ndarray, body: np.ndarray, radius: fl
         which[m], where[m, 0], where[m, 1] = i, qx + radius * ((qx - px) / d), qy + radius * ((qy - py) / d)
         m += 1
     return which[:m], where[:m]
+
+
+_reseat_kernel = compiled(reseat_moves)  # the glue, compiled on first use
