@@ -1,6 +1,5 @@
 """A Dask run whose parent is SIGKILLed leaves no scheduler, nanny or worker behind (issue 12)."""
 
-import signal
 import subprocess
 import sys
 import time
@@ -8,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from test_run_faults import QUICK, ROOT, _alive, _children
+from test_run_faults import QUICK, ROOT, _children, _survivors_of_a_kill
 
 pytest.importorskip("distributed")
 
@@ -36,9 +35,4 @@ def test_sigkill_of_the_parent_takes_the_local_dask_cluster_with_it(tmp_path):
     kids |= _descendants(proc.pid)
     assert proc.poll() is None, "the run finished before it could be killed"
     assert len(kids) >= 2, kids  # the cluster's processes
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=10)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and any(_alive(k) for k in kids):
-        time.sleep(0.2)
-    assert not [k for k in kids if _alive(k)]
+    assert _survivors_of_a_kill(proc, kids, wait=60) == []

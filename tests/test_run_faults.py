@@ -87,6 +87,16 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
+def _survivors_of_a_kill(proc: subprocess.Popen, kids: set[int], wait: float) -> list[int]:
+    """SIGKILL ``proc``; the ``kids`` still alive ``wait`` seconds later."""
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + wait
+    while time.monotonic() < deadline and any(_alive(k) for k in kids):
+        time.sleep(0.1)
+    return [k for k in kids if _alive(k)]
+
+
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 def test_sigkill_of_the_parent_takes_the_pool_workers_and_resource_tracker_with_it(tmp_path):
     out = tmp_path / "out"
@@ -100,12 +110,7 @@ def test_sigkill_of_the_parent_takes_the_pool_workers_and_resource_tracker_with_
         time.sleep(0.05)
     kids |= _children(proc.pid)
     assert len(kids) >= 2, kids  # the workers (and the resource tracker)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait(timeout=10)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline and any(_alive(k) for k in kids):
-        time.sleep(0.1)
-    assert not [k for k in kids if _alive(k)]
+    assert _survivors_of_a_kill(proc, kids, wait=30) == []
     # and the next resume finishes it
     r = grc("run", QUICK, "--out", str(out), "--resume", "--workers", "1")
     assert r.exit_code == 0, r.output
