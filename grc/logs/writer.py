@@ -424,17 +424,8 @@ class RunWriter:
         ----------
         t : float, optional
             Backend seconds.
-        foam : mapping of str to array_like, optional
-            Foam outlines ``(k, 2)`` in metres by name; entity ids ``foam/<name>``.
-        robot : array_like, optional
-            The robot footprint ``(k, 2)`` in world metres (already placed at its pose);
-            entity id ``robot``, filled.
-        entities, deletions : sequence of mapping
-            Extra ready-made SceneEntity / SceneEntityDeletion dicts.
-        fill_foam : bool
-            Fill the foam outlines too (ear clipping; costs time on long contours).
-        frame_id : str
-            Frame of reference of the polygons.
+        foam, robot, entities, deletions, fill_foam, frame_id
+            As ``grc.logs.foxglove.scene_update``, which builds the message.
         """
         ns = self._ns(t)
         message = foxglove.scene_update(ns, foam=foam, robot=robot, entities=entities, deletions=deletions,
