@@ -234,13 +234,8 @@ def raw_indexed(stream: IO[bytes], wanted: set[str] | None) -> Raw | None:
     summary = reader.get_summary()
     if summary is None or not summary.chunk_indexes or summary.statistics is None:
         return None
-    stats = summary.statistics
-    if (len(summary.chunk_indexes) != stats.chunk_count
-            or not set(stats.channel_message_counts) <= set(summary.channels)
-            or any(not set(index.message_index_offsets) <= set(summary.channels) for index in summary.chunk_indexes)):
-        return None  # a damaged summary: the data section, read in order, is the truth
     counts = {c.topic: 0 for c in summary.channels.values()}
-    for cid, count in stats.channel_message_counts.items():
+    for cid, count in summary.statistics.channel_message_counts.items():
         counts[summary.channels[cid].topic] = count
     names = {
         c.topic: (summary.schemas[c.schema_id].name if c.schema_id in summary.schemas else "")
@@ -252,7 +247,9 @@ def raw_indexed(stream: IO[bytes], wanted: set[str] | None) -> Raw | None:
     ]
     expected = sum(n for topic, n in counts.items() if wanted is None or topic in wanted)
     if len(messages) != expected:
-        return None  # the index lost a chunk (or counts it twice): read the data section instead
+        # An index that lost a chunk in a file without a summary CRC (``summary_intact``
+        # checks the rest): the data section, read in order, is the truth.
+        return None
     return Raw(messages, counts, names, indexed=True)
 
 
