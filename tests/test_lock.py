@@ -81,3 +81,24 @@ def test_release_of_a_lock_leaves_no_file_and_a_second_lock_in_one_process_is_re
     assert not (tmp_path / folder.LOCK_NAME).exists()
     folder.Lock(tmp_path).acquire().release()
     assert not list(Path(tmp_path).iterdir())
+
+
+def test_without_flock_the_lock_is_the_file_created_exclusively(tmp_path, monkeypatch):
+    import errno
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(folder.fcntl, "flock", no_locks)  # a filesystem without flock
+    lock = folder.Lock(tmp_path).acquire()
+    assert folder.Holder.parse((tmp_path / folder.LOCK_NAME).read_text()).pid == os.getpid()
+    with pytest.raises(folder.BusyError, match=f"PID {os.getpid()}"):
+        folder.Lock(tmp_path).acquire()
+    lock.release()
+    assert not (tmp_path / folder.LOCK_NAME).exists()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (tmp_path / folder.LOCK_NAME).write_text(f"{dead.pid} {os.uname().nodename}\n")
+    with folder.Lock(tmp_path):  # a dead holder's file is taken over
+        assert folder.Holder.parse((tmp_path / folder.LOCK_NAME).read_text()).pid == os.getpid()
+    assert not (tmp_path / folder.LOCK_NAME).exists()
