@@ -7,11 +7,11 @@ import stat
 
 import pytest
 from click.testing import CliRunner
+from test_logs_hostile import _records as _record_offsets
 
 from grc.cli.main import main
 from grc.core.errors import GrcError
 from grc.run import folder
-
 
 # ---------------------------------------------------------------- the writer lock
 
@@ -95,20 +95,6 @@ def test_plan_png_on_a_full_disk_is_one_line_and_leaves_nothing(tmp_path, monkey
 
 
 # ---------------------------------------------------------------- a flipped byte in a finished log
-
-
-def _record_offsets(data):
-    """(offset, opcode) of every record of a finished MCAP, in file order."""
-    import struct
-
-    pos, found = 8, []
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        found.append((pos, opcode))
-        if opcode == 2:  # footer
-            break
-        pos += 9 + length
-    return found
 
 
 @pytest.fixture(scope="module")

@@ -21,19 +21,25 @@ from grc.logs import channels as ch
 
 
 # ---------------------------------------------------------------- hostile logs
-def _chunk_offsets(data):
-    """File offsets of the chunk records of a finished MCAP."""
+def _records(data):
+    """(offset, opcode) of every record of a finished MCAP, in file order, to its footer."""
     from mcap.opcode import Opcode
 
     pos, found = 8, []
     while pos + 9 <= len(data):
         opcode, length = struct.unpack_from("<BQ", data, pos)
-        if opcode == Opcode.CHUNK:
-            found.append(pos)
+        found.append((pos, opcode))
         if opcode == Opcode.FOOTER:
             break
         pos += 9 + length
     return found
+
+
+def _chunk_offsets(data):
+    """File offsets of the chunk records of a finished MCAP."""
+    from mcap.opcode import Opcode
+
+    return [pos for pos, opcode in _records(data) if opcode == Opcode.CHUNK]
 
 
 @pytest.fixture(scope="module")
@@ -276,16 +282,6 @@ def test_a_flipped_byte_is_never_read_as_different_data(long_run, data):
 
 
 # ---------------------------------------------------------------- a damaged summary section
-
-
-def _records(data):
-    """(offset, opcode) of every record of a finished MCAP, in file order."""
-    pos, found = 8, []
-    while pos + 9 <= len(data):
-        opcode, length = struct.unpack_from("<BQ", data, pos)
-        found.append((pos, opcode))
-        pos += 9 + length
-    return found
 
 
 def _read_or_refuse(data, written):
