@@ -223,6 +223,24 @@ def _shift(x, mass, i, dx, dy, px, py, pose, force):
 
 
 @numba.njit(cache=True)
+def _separate(x, w, i, ia, ib, t, s, nx, ny):
+    """Move vertex ``i`` and the edge ``ia``-``ib`` (at ``t`` along it) apart along the
+    edge normal ``(nx, ny)`` by the signed gap ``s`` (< 0: overlapping), split by inverse
+    masses ``w``; False (nothing moved) when every one is pinned."""
+    den = w[i] + w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
+    if den <= 0.0:
+        return False
+    g = -s / den
+    x[i, 0] += w[i] * g * nx
+    x[i, 1] += w[i] * g * ny
+    x[ia, 0] -= w[ia] * (1.0 - t) * g * nx
+    x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
+    x[ib, 0] -= w[ib] * t * g * nx
+    x[ib, 1] -= w[ib] * t * g * ny
+    return True
+
+
+@numba.njit(cache=True)
 def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
     """Block-vs-block contact for each ``pairs (p, 2)`` of blocks: boundary vertices of
     either inside the other's outline are pushed out through the nearest edge."""
@@ -248,16 +266,8 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
                 s = nx * (px - x[ia, 0] - t * ex) + ny * (py - x[ia, 1] - t * ey)
                 if s >= 0.0:
                     continue
-                den = w[i] + w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
-                if den <= 0.0:
+                if not _separate(x, w, i, ia, ib, t, s, nx, ny):
                     continue
-                g = -s / den
-                x[i, 0] += w[i] * g * nx
-                x[i, 1] += w[i] * g * ny
-                x[ia, 0] -= w[ia] * (1.0 - t) * g * nx
-                x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
-                x[ib, 0] -= w[ib] * t * g * nx
-                x[ib, 1] -= w[ib] * t * g * ny
 
 
 @numba.njit(cache=True)
@@ -343,16 +353,8 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
                 nx, ny = ey / le, -ex / le  # outward
                 t = min(1.0, max(0.0, ((px - ax) * ex + (py - ay) * ey) / (le * le)))
                 s = nx * (px - ax - t * ex) + ny * (py - ay - t * ey) - SKIN  # < 0 inside
-                den = w[i] + w[ia] * (1.0 - t) ** 2 + w[ib] * t * t
-                if den <= 0.0:
+                if not _separate(x, w, i, ia, ib, t, s, nx, ny):
                     continue
-                g = -s / den
-                x[i, 0] += w[i] * g * nx
-                x[i, 1] += w[i] * g * ny
-                x[ia, 0] -= w[ia] * (1.0 - t) * g * nx
-                x[ia, 1] -= w[ia] * (1.0 - t) * g * ny
-                x[ib, 0] -= w[ib] * t * g * nx
-                x[ib, 1] -= w[ib] * t * g * ny
                 px, py = x[i, 0], x[i, 1]
                 fixed += 1
     return fixed
