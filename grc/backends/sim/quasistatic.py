@@ -50,6 +50,10 @@ class QuasiStaticFoam:
                 for a, c, sign in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
                     np.add.at(k, (a, slice(None), c, slice(None)), sign * blocks)
             self.kinv.append(np.linalg.inv(k.reshape(2 * n, 2 * n)))
+        # Each block's rest bounding box, in plain floats: a block whose box misses the
+        # robot's reach has no particle to solve (eight numpy tests per move cost more).
+        self.boxes = [(float(r[:, 0].min()), float(r[:, 1].min()), float(r[:, 0].max()), float(r[:, 1].max()))
+                      if len(r) else None for r in (foam.rest[sl] for sl in foam.slices)]
         self.u = np.zeros_like(foam.rest)
         self.robot = np.zeros(3)
 
@@ -77,35 +81,43 @@ class QuasiStaticFoam:
         foam, r = self.foam, self.radius
         body = transform_points(self.robot, self.body)
         lo, hi = body.min(axis=0) - r - self.spacing, body.max(axis=0) + r + self.spacing
+        (lx, ly), (hx, hy) = lo.tolist(), hi.tolist()
         self.u = np.zeros_like(foam.rest)
         for b, sl in enumerate(foam.slices):
+            box = self.boxes[b]
+            if box is None or box[2] < lx or box[3] < ly or box[0] > hx or box[1] > hy:
+                continue  # no rest position within reach: nothing to solve
             rest = foam.rest[sl]
             near = np.flatnonzero(np.all((rest >= lo) & (rest <= hi), axis=1))
             if len(near):
                 self.u[sl] = self._solve_block(b, rest, near, body)
 
     def _solve_block(self, b: int, rest: np.ndarray, near: np.ndarray, body: np.ndarray) -> np.ndarray:
+        """The displacements ``(n, 2)`` mm of block ``b`` (rest positions ``rest``) with
+        the robot outline ``body``; ``near`` (ascending) are the particles it can reach.
+
+        The constraints are rows over ``near``: ``on`` marks the active ones, ``con``
+        holds ``[nx, ny, g]`` (``n . u >= g``), in particle order.
+        """
         r, kinv = self.radius, self.kinv[b]
-        normals: dict[int, np.ndarray] = {}  # particle -> (nx, ny, g): n . u >= g
         dist, q = nearest_on_boundary(rest[near], body)
         inside = points_in_polygon(rest[near], body)
-        for i, d, qi, ins in zip(near, dist, q, inside):
-            if ins or d < r:
-                normals[int(i)] = self._constraint(rest[i], qi, d, ins)
+        on = inside | (dist < r)
+        con = self._constraints(rest[near], q, dist, inside)
         u = np.zeros_like(rest)
         for _ in range(self.MAX_ITERATIONS):
-            if not normals:
+            if not on.any():
                 return u
-            idx = np.array(sorted(normals))
-            con = np.array([normals[i] for i in idx])
-            n, g = con[:, :2], con[:, 2]
+            rows = np.flatnonzero(on)
+            idx = near[rows]
+            n, g = con[rows, :2], con[rows, 2]
             dofs = np.stack([2 * idx, 2 * idx + 1], axis=1).reshape(-1)
             sub = kinv[np.ix_(dofs, dofs)].reshape(len(idx), 2, len(idx), 2)
             m = np.einsum("ai,aibj,bj->ab", n, sub, n)
             lam = np.linalg.solve(m, g)
-            if np.any(lam < -1e-9):
-                for i in idx[lam < -1e-9]:
-                    del normals[int(i)]  # pulling, not pushing: release it
+            pulling = lam < -1e-9
+            if np.any(pulling):
+                on[rows[pulling]] = False  # pulling, not pushing: release them
                 continue
             force = np.zeros(2 * len(rest))
             force[dofs] = (n * lam[:, None]).reshape(-1)
@@ -118,22 +130,25 @@ class QuasiStaticFoam:
             bad = ins | (d < r - 1e-3)
             if not bad.any():
                 return u
-            for i, di, qi, inside_now in zip(near[bad], d[bad], q[bad], ins[bad]):
-                nx, ny, _ = self._constraint(pos[near == i][0], qi, di, inside_now)
-                # n . (rest + u - q) >= r, linear in u: n . u >= r - n . (rest - q)
-                gap = r - (nx * (rest[i, 0] - qi[0]) + ny * (rest[i, 1] - qi[1]))
-                normals[int(i)] = np.array([nx, ny, gap])
+            fresh = self._constraints(pos[bad], q[bad], d[bad], ins[bad])
+            nx, ny, where = fresh[:, 0], fresh[:, 1], rest[near[bad]]
+            # n . (rest + u - q) >= r, linear in u: n . u >= r - n . (rest - q)
+            fresh[:, 2] = r - (nx * (where[:, 0] - q[bad, 0]) + ny * (where[:, 1] - q[bad, 1]))
+            con[bad] = fresh
+            on[bad] = True
         raise BackendError(
             f"the quasi-static contact solve did not converge in block {self.foam.names[b]!r} "
             f"after {self.MAX_ITERATIONS} iterations"
         )
 
-    def _constraint(self, point: np.ndarray, q: np.ndarray, d: float, inside: bool) -> np.ndarray:
-        """``[nx, ny, g]``: outward normal at surface point ``q`` for ``point`` (at
-        distance ``d``, inside or not) and the normal displacement ``g`` it needs."""
-        if d < 1e-9:
-            return np.array([0.0, 0.0, 0.0])
-        n = (q - point) / d if inside else (point - q) / d
-        sigma = -d if inside else d  # signed distance of the point outside the surface
-        return np.array([n[0], n[1], self.radius - sigma])
-
+    def _constraints(self, points: np.ndarray, q: np.ndarray, d: np.ndarray, inside: np.ndarray) -> np.ndarray:
+        """``(k, 3)`` rows ``[nx, ny, g]``: the outward normal at surface points ``q`` for
+        ``points`` (at distances ``d``, inside the robot or not) and the normal displacement
+        ``g`` each needs (mm); a point on the surface gets ``[0, 0, 0]``."""
+        on_surface = d < 1e-9
+        safe = np.where(on_surface, 1.0, d)[:, None]
+        n = np.where(inside[:, None], (q - points) / safe, (points - q) / safe)
+        sigma = np.where(inside, -d, d)  # signed distance of the point outside the surface
+        out = np.column_stack([n, self.radius - sigma])
+        out[on_surface] = 0.0
+        return out
