@@ -26,6 +26,22 @@ class QuasiStaticFoam:
     adds any particle still inside. Path-independent: the foam's shape depends on the
     robot's pose only, so it cannot plough, fold, tunnel or explode; the price is no
     dynamics and no friction.
+
+    The price of linearizing (``bench/bench_quasistatic.py``, the paper's planned path):
+    the springs push along their rest directions, so where neighbours move past each
+    other by about a spacing (one-sided passes deeper than ~1.5 spacings, passage 3) the
+    block bulges out round the robot's edges instead of compressing. States with more
+    than 900 mm^2 of overlap lose 0.81 of it as outline area, against 0.95 for the same
+    lattice un-linearized and solved to equilibrium and 0.90 for pymunk; shallow ones
+    (50-300 mm^2) 1.22, against 1.20 and 1.11 (pymunk stops settling short of
+    equilibrium). So the outline area tracks the overlap with correlation 0.983
+    (un-linearized 0.996, pymunk 0.996) and the camera, which follows the outline
+    (0.998), with 0.980 (pymunk 0.995; ``bench/bench_sim.py``); on paper.yaml one-step
+    GRC costs 0.539 of open loop against pymunk's 0.513 (on pymunk's poses of run 0: this
+    model 0.546, pymunk 0.520, the un-linearized lattice 0.507). And a covered particle
+    leaves by the surface point nearest its rest position, which beside the robot's
+    trailing edge can be a higher-energy equilibrium than the one reached by sliding
+    round the corner (the block's corner particle in passage 3).
     """
 
     MAX_ITERATIONS = 30
