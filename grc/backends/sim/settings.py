@@ -41,7 +41,11 @@ class SimSettings:
     ``model``: how the foam lattice is solved. ``pymunk``: dynamics (mass, damped
     springs, contacts), the design card's choice. ``quasistatic``: the linearized lattice
     solved for equilibrium at each pose with frictionless contact; path-independent, so
-    it cannot plough, fold, tunnel or explode, and it is 2-3 times faster. ``xpbd``: a
+    it cannot plough, fold, tunnel or explode, and its physics costs a fifth of pymunk's
+    (an execution of the paper path 0.6-0.75 of the time), but its linear springs read deep
+    one-sided passes low (camera-versus-overlap correlation 0.980 on the paper path,
+    pymunk 0.995; one-step GRC 0.539 of open loop on paper.yaml, pymunk 0.513: see
+    ``quasistatic.QuasiStaticFoam``). ``xpbd``: a
     crushable triangle-mesh foam (below) that survives what the lattices cannot (a 10 mm
     gap for the 80 mm robot, 32.5 mm a side in scenarios/deep.yaml: 40 of 40 executions complete;
     0 of 10 paper executions with gap C1-C2 at 40 or 10 mm aborted, against 10 of 10 with
