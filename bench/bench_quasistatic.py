@@ -21,8 +21,9 @@ minus this frame's). Models:
   costs at the same contact.
 
 Prints the correlations (camera vs penetration, compressed vs penetration, camera vs
-compressed), the sum ratios compressed / penetration for shallow (50-300 mm^2) and deep
-(> 900 mm^2) states, and the states where the models differ most.
+compressed), the sum ratios compressed / penetration by how deep the state is (its
+overlap: 50-300, 300-600, 600-900 and over 900 mm^2), and the states where the models
+differ most.
 """
 
 from __future__ import annotations
@@ -48,6 +49,8 @@ MODELS = {
     "pymunk-settled": {"model": "pymunk", "settle_speed": 0.0002, "settle_time": 2.0},
     "quasistatic": {"model": "quasistatic"},
 }
+BINS = ((50, 300), (300, 600), (600, 900), (900, np.inf))  # overlap, mm^2
+BIN_LABEL = "50-300/300-600/600-900/>900 mm^2"
 CONTACT_K = 2e6  # penalty stiffness of the referee's contact (mass units mm^-1 s^-2): 0.01 mm at 20 N
 
 
@@ -161,12 +164,12 @@ def run(scenario, poses: np.ndarray, name: str, exact: bool) -> dict[str, np.nda
 def describe(label: str, r: dict[str, np.ndarray], key: str = "comp") -> None:
     pen, comp = r["pen"], r[key]
     corr = lambda a, b: float(np.corrcoef(a, b)[0, 1])  # noqa: E731
-    shallow, deep = (pen > 50) & (pen < 300), pen > 900
     ratio = lambda m: comp[m].sum() / pen[m].sum() if m.any() else float("nan")  # noqa: E731
+    bins = " ".join(f"{ratio((pen > a) & (pen <= b)):.3f}" for a, b in BINS)
     cam = f"corr(camera, pen) {corr(r['cam'], pen):.4f}  corr(camera, compressed) {corr(r['cam'], r['comp']):.4f}  " \
         if key == "comp" else " " * 66
     print(f"  {label:<15} {cam}corr({key}, pen) {corr(comp, pen):.4f}  sum {comp.sum():8.0f}  "
-          f"ratio to pen: shallow {ratio(shallow):.3f} deep {ratio(deep):.3f}", flush=True)
+          f"ratio to pen by overlap {BIN_LABEL}: {bins}", flush=True)
 
 
 def main() -> None:
