@@ -8,14 +8,26 @@ file), so a failure half-way (a figure that cannot be drawn, a full disk, Ctrl-C
 leaves the target as it was. A target that already holds a file the report writes is
 refused (``ReportInputError``, exit 2) unless ``replace`` is given (``--force``, or the
 default ``<logdir>/report``, which grc owns and regenerates).
+
+Two reports into one folder at once (two ``grc report --force``, or two CI jobs on the
+default ``<logdir>/report``) each compute in their own stage, and the moving in is
+serialized by an ``flock`` on the folder's parent (``_placing``): the second waits for
+the first to finish moving (milliseconds), then checks and moves its own files, so the
+folder holds one whole report, never files of both. Waiting, not refusing: both asked
+for the report to be (re)written and both get what they asked; a refusal would fail a
+job for nothing. Without ``--force`` the second then finds the first's report there
+and is refused as it would be after it (exit 2). A holder that never lets go (a stopped
+process) is waited for ``PLACE_WAIT_S``, then refused in one line (exit 2).
 """
 
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
 import shutil
 import tempfile
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,6 +36,7 @@ from grc.core.errors import OutputError, ReportInputError
 
 STAGE_SUFFIX = ".writing"
 MARKER = "index.html"  # every report writes it: its presence means "a report is there"
+PLACE_WAIT_S = 60.0  # moving a report in takes milliseconds; longer is a writer that is stuck
 
 
 def refuse_existing(out: str | os.PathLike[str], names: list[str] | None = None) -> None:
@@ -75,14 +88,48 @@ def staged_folder(out: str | os.PathLike[str], *, replace: bool) -> Iterator[Pat
     try:
         yield stage
         names = sorted(p.name for p in stage.iterdir())
-        if not replace:
-            refuse_existing(out, names)
-        _refuse_non_files(out, names)
-        _place(stage, out, names)
+        with _placing(out):  # the check and the move, one report at a time
+            if not replace:
+                refuse_existing(out, names)
+            _refuse_non_files(out, names)
+            _place(stage, out, names)
     except OSError as err:
         raise _write_error(out, err) from None
     finally:
         shutil.rmtree(stage, ignore_errors=True)
+
+
+@contextmanager
+def _placing(out: Path, wait_s: float | None = None) -> Iterator[None]:
+    """Hold the ``flock`` of ``out``'s parent folder (resolved, so two spellings of one
+    folder share it) while a report is moved into ``out``. The parent, not ``out``: it
+    exists before the first report (which renames its stage to ``out`` whole), and a lock
+    on the folder itself leaves no file behind. Where a folder cannot be opened or
+    locked (no read permission, no ``flock`` on the filesystem) the move goes on unlocked,
+    as before there was a lock."""
+    wait_s = PLACE_WAIT_S if wait_s is None else wait_s
+    parent = os.path.dirname(os.path.realpath(out))
+    try:
+        fd = os.open(parent, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        yield
+        return
+    try:
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    raise ReportInputError(f"{out}: another grc report has been moving its files in for "
+                                           f"{wait_s:g} s; nothing replaced (try again when it is done)") from None
+                time.sleep(0.01)
+            except OSError:
+                break  # no flock here: unlocked, as before
+        yield
+    finally:
+        os.close(fd)  # drops the flock
 
 
 def _write_error(out: Path, err: OSError, what: str = "cannot write the report") -> Exception:
