@@ -77,3 +77,48 @@ def test_a_report_refused_after_waiting_for_a_stuck_mover_says_so_in_one_line(tm
         os.close(fd)
     assert err.value.exit_code == 2 and "another grc report" in str(err.value) and "\n" not in str(err.value)
     assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- baselines of the wrong types
+
+
+def _baseline(tmp_path, edit):
+    data = {
+        "format": "grc-baseline/1", "scenario": "quick", "units": {"cost": "mm^2"},
+        "controllers": {"open-loop": {"kind": "open_loop", "runs": 2, "complete": 2, "mean_total_cost": 10.0,
+                                      "max_total_cost": 11.0, "passage_mean_cost": {"passage 1": 9.0}}}}
+    edit(data)
+    path = tmp_path / "base.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def _stats(data):
+    return data["controllers"]["open-loop"]
+
+
+@pytest.mark.parametrize("field, edit", [
+    ("controllers.open-loop.kind", lambda d: _stats(d).update(kind=3)),
+    ("controllers.open-loop.kind", lambda d: _stats(d).update(kind=["grc"])),
+    ("controllers.open-loop.runs", lambda d: _stats(d).update(runs=2.5)),
+    ("controllers.open-loop.runs", lambda d: _stats(d).update(runs=-1)),
+    ("controllers.open-loop.complete", lambda d: _stats(d).update(complete=True)),
+    ("controllers.open-loop.complete", lambda d: _stats(d).update(complete=3)),
+    ("scenario", lambda d: d.update(scenario=7)),
+    ("units", lambda d: d.update(units="mm^2")),
+])
+def test_a_baseline_field_of_the_wrong_type_is_refused_naming_it(tmp_path, field, edit):
+    """``"kind": 3`` (and a fractional or negative count, a bool, a numeric scenario)
+    was taken as a baseline and the check went on."""
+    path = _baseline(tmp_path, edit)
+    r = CliRunner().invoke(main, ["check", str(tmp_path / "logs"), "--baseline", str(path)])
+    assert r.exit_code == 2, r.output
+    assert field in r.output and str(path) in r.output and "Traceback" not in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["base.json"]
+
+
+def test_a_well_typed_baseline_still_reads(tmp_path):
+    from grc.report import baseline
+
+    assert baseline.read_baseline(_baseline(tmp_path, lambda d: None))["scenario"] == "quick"

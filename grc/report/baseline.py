@@ -174,16 +174,41 @@ def read_baseline(path: str | os.PathLike[str]) -> dict[str, Any]:
     controllers = data.get("controllers")
     if not isinstance(controllers, dict) or not all(isinstance(v, dict) for v in controllers.values()):
         raise BaselineError(f"{path}: \"controllers\" must map controller names to statistics")
+    _check_types(path, data)
     for name, stats in controllers.items():
         means = stats.get("passage_mean_cost", {})
         if not isinstance(means, dict):
             raise BaselineError(f"{path}: controllers.{name}.passage_mean_cost: a mapping of passage -> mm^2")
-        values = [(key, stats.get(key)) for key in COUNT_STATS + COST_STATS]
+        values = [(key, stats.get(key)) for key in COST_STATS]
         values += [(f"passage_mean_cost.{p}", v) for p, v in means.items()]
         for key, value in values:
             if value is not None and not _finite(value):  # NaN compares unequal to everything
                 raise BaselineError(f"{path}: controllers.{name}.{key}: a finite number or null, got {value!r}")
     return data
+
+
+def _check_types(path: Path, data: dict[str, Any]) -> None:
+    """Refuse fields of the wrong type, naming them: a ``kind`` or ``scenario`` that is
+    not a string (``"kind": 3`` was taken), ``units`` that is not a mapping, counts
+    that are not whole numbers >= 0 (``"runs": 2.5``, ``-1``, ``true``) or more complete
+    than run. ``BaselineError`` (exit 2)."""
+    for key in ("scenario",):
+        if data.get(key) is not None and not isinstance(data[key], str):
+            raise BaselineError(f"{path}: {key}: a string or null, got {data[key]!r}")
+    if "units" in data and not (isinstance(data["units"], dict)
+                                and all(isinstance(v, str) for v in data["units"].values())):
+        raise BaselineError(f"{path}: units: a mapping of quantity -> unit name, got {data['units']!r}")
+    for name, stats in data["controllers"].items():
+        if "kind" in stats and not isinstance(stats["kind"], str):
+            raise BaselineError(f"{path}: controllers.{name}.kind: a controller kind (a string such as "
+                                f"\"open_loop\"), got {stats['kind']!r}")
+        for key in COUNT_STATS:
+            value = stats.get(key)
+            if value is not None and not (isinstance(value, int) and not isinstance(value, bool) and value >= 0):
+                raise BaselineError(f"{path}: controllers.{name}.{key}: a finite whole number >= 0 or null, got {value!r}")
+        runs, complete = stats.get("runs"), stats.get("complete")
+        if runs is not None and complete is not None and complete > runs:
+            raise BaselineError(f"{path}: controllers.{name}.complete: {complete} complete of {runs} runs")
 
 
 def write_baseline(path: str | os.PathLike[str], stats: Mapping[str, Any]) -> Path:
