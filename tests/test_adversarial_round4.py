@@ -122,3 +122,71 @@ def test_a_well_typed_baseline_still_reads(tmp_path):
     from grc.report import baseline
 
     assert baseline.read_baseline(_baseline(tmp_path, lambda d: None))["scenario"] == "quick"
+
+
+# ---------------------------------------------------------------- a read-only install
+
+
+def test_a_kernel_compiles_where_numba_has_nowhere_to_cache(monkeypatch):
+    """A read-only install with a read-only HOME and no NUMBA_CACHE_DIR: numba's
+    ``cache=True`` raised 'no locator available' and ``grc run`` died with a traceback."""
+    from numba.core import caching
+
+    from grc.core import jit
+
+    monkeypatch.setattr(caching.CacheImpl, "_locator_classes", [])  # what a read-only install leaves numba
+
+    def twice(x):
+        return 2 * x
+
+    assert jit.compiled(twice)()(21) == 42
+
+
+def _read_only_runner(tmp_path):
+    """A command prefix that runs with ``site`` (and HOME) read-only: a read-only bind
+    mount as root (root ignores file modes), the file modes otherwise; None if neither."""
+    import os
+    import shutil
+    import subprocess
+
+    if os.geteuid() != 0:
+        return []
+    if shutil.which("unshare") is None or subprocess.run(["unshare", "--mount", "true"],
+                                                         capture_output=True).returncode != 0:
+        return None
+    mounts = " && ".join(f"mount --bind {d} {d} && mount -o remount,bind,ro {d}"
+                         for d in (tmp_path / "site", tmp_path / "home"))
+    return ["unshare", "--mount", "sh", "-c", mounts + ' && exec "$0" "$@"']
+
+
+def test_grc_run_works_from_a_read_only_install_without_a_numba_cache(tmp_path):
+    """The same, end to end: ``grc run quick`` from an install and a HOME that cannot be
+    written (the package copied as pip lays it out), NUMBA_CACHE_DIR unset."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    prefix = _read_only_runner(tmp_path)
+    if prefix is None:
+        pytest.skip("root without mount namespaces: cannot make a folder read-only")
+    root = Path(__file__).resolve().parents[1]
+    skip = shutil.ignore_patterns("__pycache__", "*.pyc")  # the layout pip installs, without any cache
+    shutil.copytree(root / "grc", tmp_path / "site" / "grc", ignore=skip)
+    for src, dst in (("cli", "cli"), ("scenarios", "scenarios")):
+        shutil.copytree(root / src, tmp_path / "site" / "grc" / dst, ignore=skip)
+    (tmp_path / "home").mkdir()
+    for d in ("site", "home"):
+        subprocess.run(["chmod", "-R", "a-w", str(tmp_path / d)], check=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    env.update(HOME=str(tmp_path / "home"), PYTHONPATH=str(tmp_path / "site"))
+    try:
+        r = subprocess.run(prefix + [sys.executable, "-m", "grc", "run", "quick", "--runs", "1", "--controller",
+                                     "open-loop", "--out", str(tmp_path / "logs"), "--quiet"],
+                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    finally:
+        subprocess.run(["chmod", "-R", "u+w", str(tmp_path / "site"), str(tmp_path / "home")])
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert (tmp_path / "logs" / "quick" / "open-loop" / "run-000.mcap").is_file()
+    assert not list((tmp_path / "site").rglob("*.nbi"))  # nothing was cached in the install
