@@ -190,3 +190,51 @@ def test_grc_run_works_from_a_read_only_install_without_a_numba_cache(tmp_path):
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr[-2000:]
     assert (tmp_path / "logs" / "quick" / "open-loop" / "run-000.mcap").is_file()
     assert not list((tmp_path / "site").rglob("*.nbi"))  # nothing was cached in the install
+
+
+# ---------------------------------------------------------------- --set
+
+
+def _show(*args):
+    return CliRunner().invoke(main, ["scenarios", "show", *args])
+
+
+@pytest.mark.parametrize("assignment", ["overrides=5", "overrides.x=1", "overrides[0]=1"])
+def test_set_refuses_to_write_the_record_of_the_overrides(assignment):
+    """``--set overrides=5`` crashed with a TypeError traceback; ``--set overrides.x=1``
+    was taken and forged the record (``{x: 1, overrides.x: 1}``), which ``--resume``
+    replays as ``--set x=1`` and then refuses as an unknown key."""
+    r = _show("quick", "--set", assignment)
+    assert r.exit_code == 2 and "overrides" in r.output and "record" in r.output, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+
+
+def test_set_on_a_file_whose_own_overrides_is_not_a_mapping_names_the_field(tmp_path):
+    from pathlib import Path
+
+    src = (Path(__file__).resolve().parents[1] / "scenarios" / "quick.yaml").read_text()
+    path = tmp_path / "q.yaml"
+    path.write_text(src + "\noverrides: 5\n")
+    r = _show(str(path), "--set", "perception.influence=0.004")
+    assert r.exit_code == 2 and f"{path}: overrides: expected a mapping" in r.output, r.output
+    assert not isinstance(r.exception, TypeError)
+
+
+def test_set_an_item_of_an_absent_list_says_it_is_absent():
+    """``--set perception[0]=1`` (no perception in the file) said 'no such item (the list
+    has 0)': a list grc made up itself."""
+    r = _show("quick", "--set", "perception[0]=1")
+    assert r.exit_code == 2 and "perception: is not in the scenario" in r.output, r.output
+
+
+def test_an_error_about_a_huge_value_is_one_short_line(tmp_path):
+    """A 30,000-item list given to a number field was echoed whole: a 90 kB error line."""
+    value = "[" + ", ".join(["1"] * 30000) + "]"
+    r = _show("quick", "--set", f"perception.influence={value}")
+    assert r.exit_code == 2 and "perception.influence" in r.output and "characters left out" in r.output
+    assert len(r.output.strip().splitlines()) == 1 and len(r.output) < 1200
+
+
+def test_an_error_naming_a_file_with_a_line_break_stays_one_line(tmp_path):
+    r = CliRunner().invoke(main, ["report", str(tmp_path / "no\nsuch")])
+    assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and "no\\nsuch" in r.output, r.output

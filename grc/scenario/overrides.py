@@ -74,9 +74,14 @@ def apply(data: Any, overrides: dict[str, Any]) -> Any:
         raise FieldError("overrides", f"at most {MAX_OVERRIDES} --set keys")
     if not isinstance(data, dict):
         return data  # the loader refuses it with its own message
+    recorded = data.get("overrides")
+    if recorded is not None and not isinstance(recorded, dict):  # a file's own, wrong: its message, not a crash
+        raise FieldError("overrides", f"expected a mapping, got {type(recorded).__name__}")
     data = copy.deepcopy(data)
     for path, value in overrides.items():
         parts = parse_path(path)
+        if parts[0] == "overrides":  # the record of what was set: setting it forges the record, and a
+            raise FieldError(path, "is grc's record of the --set values; it cannot be set")  # resume replays it
         node: Any = data
         for i, (key, nxt) in enumerate(zip(parts, parts[1:] + (None,))):
             here = dotted(parts[: i + 1])
@@ -92,7 +97,9 @@ def apply(data: Any, overrides: dict[str, Any]) -> Any:
                 node[key] = value
             else:
                 if isinstance(key, str) and node.get(key) is None:
-                    node[key] = {} if isinstance(nxt, str) else []
+                    if not isinstance(nxt, str):  # an empty list made here has no item to set
+                        raise FieldError(here, "is not in the scenario, so it has no items to set")
+                    node[key] = {}
                 node = node[key]
     recorded = dict(data.get("overrides") or {})
     recorded.update(overrides)
