@@ -25,7 +25,25 @@ class OneLineUsageError(click.ClickException):
     exit_code = 2
 
     def show(self, file=None) -> None:
-        click.echo(f"Error: {' '.join(self.format_message().split())}", err=True, file=file)
+        click.echo(f"Error: {short(' '.join(self.format_message().split()))}", err=True, file=file)
+
+
+MAX_MESSAGE = 1000  # characters of an error line: a path or two and the value, not a whole --set list
+
+
+def short(message: str) -> str:
+    """An error message as one short line: a line break (in a file name, a value) shown
+    escaped, and the middle of a huge message (the repr of a 30,000-item --set value)
+    left out, saying how much.
+
+    >>> short("a\\nb"), len(short("x" * 5000)) < 1100
+    ('a\\\\nb', True)
+    """
+    message = message.replace("\r", "\\r").replace("\n", "\\n")
+    if len(message) <= MAX_MESSAGE:
+        return message
+    cut = len(message) - MAX_MESSAGE
+    return f"{message[:MAX_MESSAGE - 200]} ... ({cut} characters left out) ... {message[-200:]}"
 
 
 _NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())  # click >= 8.2; before, no error
@@ -56,7 +74,7 @@ class GrcGroup(click.Group):
         except GrcError as e:
             if ctx.obj and ctx.obj.get("debug"):
                 raise
-            click.echo(f"grc: error: {e}", err=True)
+            click.echo(f"grc: error: {short(str(e))}", err=True)
             ctx.exit(e.exit_code)
 
 
