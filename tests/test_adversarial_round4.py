@@ -238,3 +238,50 @@ def test_an_error_about_a_huge_value_is_one_short_line(tmp_path):
 def test_an_error_naming_a_file_with_a_line_break_stays_one_line(tmp_path):
     r = CliRunner().invoke(main, ["report", str(tmp_path / "no\nsuch")])
     assert r.exit_code == 2 and len(r.output.strip().splitlines()) == 1 and "no\\nsuch" in r.output, r.output
+
+
+# ---------------------------------------------------------------- Ctrl-C while workers start
+
+
+def test_a_ctrl_c_that_reaches_a_starting_worker_is_a_stop_not_a_dead_pool():
+    """A terminal's Ctrl-C reaches the pool's workers too; one still importing grc died of
+    it (a KeyboardInterrupt traceback per worker) and the run said 'a worker process died
+    (killed, or out of memory)'. Started under ``stop.held`` the worker keeps it until
+    its initializer has installed the cooperative handler, and then it is a stop."""
+    import os
+    import signal
+
+    from grc.run import stop, workers
+
+    pool = workers.make_executor("process", 2)  # (one worker runs inline: no pool)
+    try:
+        with stop.held():
+            future = pool.submit(stop.requested)
+            for pid in list(pool._processes):  # at once: the worker has not even imported grc yet
+                os.kill(pid, signal.SIGINT)
+        assert future.result(timeout=60) is True
+    finally:
+        pool.shutdown(wait=True)
+
+
+def test_run_jobs_submits_to_a_pool_with_sigint_held():
+    """run_jobs is where a process pool starts its workers (in ``submit``)."""
+    import signal
+    from concurrent.futures import Future
+    from types import SimpleNamespace
+
+    from grc.run import experiment
+
+    seen = []
+
+    class Pool:
+        def submit(self, fn, *args):
+            seen.append(signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, []))
+            f = Future()
+            f.set_result({"status": "complete"})
+            return f
+
+    jobs = [SimpleNamespace(scenario=None, plan=None, task=SimpleNamespace(path=None)) for _ in range(3)]
+    experiment.run_jobs(jobs, None, Pool(), lambda job, summary: None)
+    assert seen == [True, True, True]
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # and let go after

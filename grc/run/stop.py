@@ -5,6 +5,12 @@ finalizer (pymunk frees its bodies from one), where it is printed and swallowed,
 the run goes on. So the command line installs ``on_sigint``: the first Ctrl-C only
 sets a flag, which the executor checks between states and turns into a
 ``KeyboardInterrupt`` there; a second Ctrl-C interrupts at once.
+
+A terminal's Ctrl-C goes to every process of the group, pool workers too, and a worker
+still starting (importing grc, before ``install`` runs) would die of it with a
+traceback, breaking the pool ("a worker process died"). So workers are started with
+SIGINT blocked (``held``: the mask is inherited through fork and exec) and unblock it
+once ``install`` has run: a Ctrl-C that came meanwhile is delivered then, as a stop.
 """
 
 from __future__ import annotations
@@ -44,9 +50,26 @@ def _handler(signum, frame) -> None:
 
 
 def install() -> None:
-    """Make SIGINT request a stop (for worker processes: ``ProcessPoolExecutor(initializer=install)``)."""
+    """Make SIGINT request a stop (for worker processes: ``ProcessPoolExecutor(initializer=install)``),
+    and let through a SIGINT held back while the worker started (``held``)."""
     clear()
     signal.signal(signal.SIGINT, _handler)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+@contextlib.contextmanager
+def held() -> Iterator[None]:
+    """Within the block SIGINT waits (blocked in this thread, delivered at the end): for
+    starting worker processes, which inherit the block and lift it in ``install``."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 @contextlib.contextmanager
