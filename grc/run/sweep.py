@@ -25,6 +25,7 @@ from grc.scenario import limits
 from grc.scenario import overrides as ov
 
 SWEEP_JSON = "sweep.json"
+_POINT_NAME = re.compile(r"[A-Za-z0-9_+][A-Za-z0-9._+-]*")  # what points() makes: one folder, never . or ..
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,12 @@ def parse_grid(assignments: tuple[str, ...]) -> dict[str, list[tuple[str, Any]]]
                 also = "" if twin == t else f" (also as {twin!r})"
                 raise FieldError(path, f"value {t!r} is given twice{also}; list each value once")
             seen[_same_value(v)] = t
+    size = 1
+    for values in grid.values():
+        size *= len(values)
+    if size > limits.MAX_SWEEP_POINTS:  # before the product is built: 1000^3 points filled the memory
+        raise FieldError(", ".join(grid), f"the grid has {size:,} points ({' x '.join(str(len(v)) for v in grid.values())}), "
+                         f"more than {limits.MAX_SWEEP_POINTS:,} (limits.MAX_SWEEP_POINTS)")
     return grid
 
 
@@ -136,9 +143,26 @@ def check_same_sweep(out: Path, record: dict[str, Any]) -> None:
 
 
 def recorded_grid(out: Path) -> tuple[list[Point], int]:
-    """The points and runs of the sweep recorded in ``out/sweep.json`` (for ``--resume``)."""
+    """The points and runs of the sweep recorded in ``out/sweep.json`` (for ``--resume``).
+
+    The file is checked as input: each point's name must be one folder name as
+    ``points`` makes them (a name ``../x`` or ``/x`` would resume a point outside ``out``),
+    names are distinct, and ``runs`` is a whole number in 1..``limits.MAX_RUNS`` (``-3``
+    resumed nothing and said so with exit 0). ``UsageError`` (exit 2) otherwise."""
+    path = Path(out) / SWEEP_JSON
     try:
-        data = json.loads((Path(out) / SWEEP_JSON).read_text())
-        return [Point(p["name"], dict(p["values"])) for p in data["points"]], int(data["runs"])
+        data = json.loads(path.read_text())
+        pts = [Point(p["name"], dict(p["values"])) for p in data["points"]]
+        runs = data["runs"]
     except (OSError, ValueError, KeyError, TypeError, RecursionError):
         raise UsageError(f"nothing to resume in {out} (no readable {SWEEP_JSON})") from None
+    for i, p in enumerate(pts):
+        if not (isinstance(p.name, str) and _POINT_NAME.fullmatch(p.name) and len(p.name) <= 255):
+            raise UsageError(f"{path}: points[{i}].name {str(p.name)[:80]!r} is not a folder name grc makes; "
+                             "not resumed (fix or remove the file)")
+    if len({p.name for p in pts}) != len(pts):
+        raise UsageError(f"{path}: two points share a name; not resumed (fix or remove the file)")
+    if not (isinstance(runs, int) and not isinstance(runs, bool) and 1 <= runs <= limits.MAX_RUNS):
+        raise UsageError(f"{path}: runs must be a whole number from 1 to {limits.MAX_RUNS}, got {runs!r}; "
+                         "not resumed")
+    return pts, runs

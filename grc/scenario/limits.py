@@ -53,6 +53,9 @@ MAX_NOISE_FLOOR_FRAMES = 100
 MAX_RUNS = 10_000
 MAX_EXECUTIONS = 100_000
 MAX_CONTROLLERS = 100
+# Points of one sweep's grid: each is a scenario validated (25-45 ms) and a folder before
+# anything runs, so 10,000 take minutes to start; a grid's size is checked before it is built.
+MAX_SWEEP_POINTS = 10_000
 # Vertices of one block polygon after every perturbation (jitter subdivides each edge;
 # the sim meshes each polygon, and validation tests every pair of edges for crossings):
 # paper = 4 x 3 = 12 per block.
