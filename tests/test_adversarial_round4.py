@@ -285,3 +285,94 @@ def test_run_jobs_submits_to_a_pool_with_sigint_held():
     experiment.run_jobs(jobs, None, Pool(), lambda job, summary: None)
     assert seen == [True, True, True]
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # and let go after
+
+
+# ---------------------------------------------------------------- sweeps
+
+
+def test_a_huge_sweep_grid_is_refused_before_it_is_built():
+    """Three axes of 1,000 values: points() built the 10^9-point product (the memory
+    filled, no answer) before any limit was checked."""
+    from grc.core.settings import FieldError
+    from grc.run import sweep
+
+    axes = tuple(f"experiment.controllers[{i}].alpha=" + ",".join(str(v) for v in range(1, 31)) for i in range(3))
+    with pytest.raises(FieldError) as err:
+        sweep.parse_grid(axes)
+    assert "27,000 points (30 x 30 x 30)" in str(err.value) and "MAX_SWEEP_POINTS" in str(err.value)
+
+
+RECORD = {"scenario": "quick", "keys": ["perception.influence"], "runs": 1,
+          "points": [{"name": "p", "values": {"perception.influence": 0.005}, "experiment": "p/quick"}]}
+
+
+@pytest.mark.parametrize("edit, needle", [
+    ({"name": "../escape", "experiment": "../escape/quick"}, "points[0].name"),
+    ({"name": "/tmp/escape"}, "points[0].name"),
+    ({"name": ".."}, "points[0].name"),
+    ({"name": ""}, "points[0].name"),
+    ({"runs": -3}, "runs"),
+    ({"runs": True}, "runs"),
+    ({"runs": 2.5}, "runs"),
+    ({"twin": True}, "share a name"),
+])
+def test_resume_refuses_a_sweep_record_that_would_leave_the_folder_or_run_nothing(tmp_path, edit, needle):
+    """A sweep.json point named ``../escape`` made ``grc sweep --resume`` run that point
+    into ``OUT/../escape`` (outside the sweep folder); ``"runs": -3`` resumed nothing and
+    exited 0."""
+    record = json.loads(json.dumps(RECORD))
+    point = record["points"][0]
+    if "runs" in edit:
+        record["runs"] = edit["runs"]
+    elif "twin" in edit:
+        record["points"].append(dict(point, values={"perception.influence": 0.006}))
+    else:
+        point.update(edit)
+    out = tmp_path / "sw"
+    out.mkdir()
+    (out / "sweep.json").write_text(json.dumps(record))
+    r = CliRunner().invoke(main, ["sweep", "quick", "--out", str(out), "--resume", "--quiet"])
+    assert r.exit_code == 2 and needle in r.output and "Traceback" not in r.output, r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sw"]
+    assert sorted(p.name for p in out.iterdir()) == ["sweep.json"]
+
+
+@pytest.fixture(scope="module")
+def started_experiment(tmp_path_factory):
+    """A small experiment folder of logs, with the options.json grc run writes."""
+    from test_report import write_experiment
+
+    exp = write_experiment(tmp_path_factory.mktemp("started"), runs=2, frames=False)
+    names = sorted(p.name for p in exp.iterdir() if p.is_dir())
+    (exp / "options.json").write_text(json.dumps({"runs": 2, "controllers": names, "seed": 0, "camera_every": 1,
+                                                  "timeout": None, "backend": "sim", "backend_options": {}}))
+    return exp
+
+
+@pytest.mark.parametrize("damage", ["none", "controller folder", "one log", "unfinished log"])
+def test_a_report_says_when_executions_the_folder_started_have_no_log(started_experiment, tmp_path, damage):
+    """A sweep point (or any experiment) whose open-loop folder was deleted, or whose log
+    was deleted or left as .part by a kill, was reported with exit 0 and no warning: the
+    point's ratio column was just blank."""
+    import shutil
+
+    from grc import report
+
+    exp = tmp_path / "quick"
+    shutil.copytree(started_experiment, exp)
+    victim = sorted(p.name for p in exp.iterdir() if p.is_dir())[0]
+    if damage == "controller folder":
+        shutil.rmtree(exp / victim)
+    elif damage == "one log":
+        (exp / victim / "run-001.mcap").unlink()
+    elif damage == "unfinished log":
+        (exp / victim / "run-001.mcap").rename(exp / victim / "run-001.mcap.part")
+    warnings = report.load(exp).warnings
+    if damage == "none":
+        assert not warnings
+        return
+    lost = 2 if damage == "controller folder" else 1
+    assert any(w.startswith(f"{victim}: {lost} of 2 executions") for w in warnings), warnings
+    if damage == "one log":
+        r = CliRunner().invoke(main, ["check", str(exp), "--baseline", str(tmp_path / "b.json"), "--update"])
+        assert r.exit_code == 1 and f"{victim}: 1 of 2" in r.output and not (tmp_path / "b.json").exists()

@@ -9,6 +9,7 @@ module never opens an MCAP file itself: every byte comes through ``grc.logs``.
 from __future__ import annotations
 
 import io
+import json
 import math
 import os
 import stat
@@ -215,6 +216,7 @@ def load(logdir: str | os.PathLike[str], *, strict: bool = False) -> Experiment:
             f"summary disagrees with its steps: {'; '.join(problems)}"
         warnings.append(f"{file}: {what}")
     warnings += run_count_problems(runs, order)
+    warnings += missing_executions(logdir, runs)
     replans = read_replans([str(f) for f in runs["file"]])
     runs = runs.assign(replans=runs["file"].astype(str).map(replans["file"].value_counts()).fillna(0).astype(int))
     return Experiment(logdir, steps, runs, plans, metas, order, notes + warnings, warnings, replans)
@@ -249,6 +251,51 @@ def _refuse_mixed_versions(logdir: Path, metas: Mapping[str, dict[str, Any] | No
         raise ReportInputError(f"{logdir}: logs of {len(by_sha)} versions of the scenario (scenario_sha256 "
                                f"{'; '.join(parts)}); their costs are not comparable: move one version's logs "
                                "to a folder of its own")
+
+
+def missing_executions(logdir: Path, runs: "pd.DataFrame") -> list[str]:
+    """Warnings for the executions the folder's ``options.json`` (what ``grc run``
+    was started with: ``runs`` and ``controllers``) records but no log read here holds:
+    a controller's folder deleted, a log deleted or left unfinished (``.part``) by a
+    killed run. Without them a report (a sweep's point) silently covered less than
+    the experiment, exit 0. None for a folder without a readable record.
+
+    Parameters
+    ----------
+    logdir : Path
+        The experiment folder.
+    runs : DataFrame
+        Run rows read (``controller``, ``run``).
+    """
+    started = _started(logdir / "options.json")
+    if started is None:
+        return []
+    expected, controllers = started
+    out = []
+    for name in controllers:
+        have = set(runs.loc[runs["controller"] == name, "run"].dropna().astype(int))
+        lost = sorted(set(range(expected)) - have)
+        if lost:
+            first = logdir / name / f"run-{lost[0]:03d}.mcap"
+            out.append(f"{name}: {len(lost)} of {expected} executions started here have no readable log (e.g. "
+                       f"{first}): deleted, or not finished (rerun with --resume to finish them)")
+    return out
+
+
+def _started(path: Path) -> tuple[int, list[str]] | None:
+    """``(runs, controllers)`` from an experiment folder's ``options.json``, or None if it
+    is absent or not what ``grc run`` writes (then nothing is checked against it)."""
+    try:
+        if not _regular(path) or path.stat().st_size > 1 << 20:
+            return None
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError, RecursionError):
+        return None
+    runs, controllers = (data.get("runs"), data.get("controllers")) if isinstance(data, dict) else (None, None)
+    if not (isinstance(runs, int) and not isinstance(runs, bool) and 0 < runs <= 1_000_000
+            and isinstance(controllers, list) and all(isinstance(c, str) for c in controllers)):
+        return None
+    return runs, controllers
 
 
 def run_count_problems(runs: "pd.DataFrame", order: Sequence[str]) -> list[str]:
