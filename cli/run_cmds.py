@@ -199,7 +199,7 @@ def _execute(specs, options, opts: dict, resume_hint: str):
         pool = (experiment.make_executor(opts["executor"], opts["workers"] or experiment.default_workers(),
                                          opts["scheduler"]) if todo else None)
         if pool is not None:
-            stack.callback(pool.shutdown, wait=False, cancel_futures=True)
+            stack.callback(experiment.close_executor, pool)  # no worker left behind, even from a broken pool
         bar = progress_printer(todo, opts["quiet"])
         if bar is not None:
             stack.enter_context(bar)

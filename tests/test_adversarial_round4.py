@@ -376,3 +376,48 @@ def test_a_report_says_when_executions_the_folder_started_have_no_log(started_ex
     if damage == "one log":
         r = CliRunner().invoke(main, ["check", str(exp), "--baseline", str(tmp_path / "b.json"), "--update"])
         assert r.exit_code == 1 and f"{victim}: 1 of 2" in r.output and not (tmp_path / "b.json").exists()
+
+
+def test_a_second_ctrl_c_in_a_worker_only_asks_again_for_the_stop():
+    """In a worker the second SIGINT raised KeyboardInterrupt wherever it landed
+    (unpickling its next task): the worker died with a traceback and broke the pool."""
+    import os
+    import signal
+
+    from grc.run import stop
+
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        stop.install()
+        os.kill(os.getpid(), signal.SIGINT)
+        try:
+            os.kill(os.getpid(), signal.SIGINT)  # raised here, before
+        except KeyboardInterrupt:
+            pytest.fail("the second SIGINT raised KeyboardInterrupt in the worker")
+        assert stop.requested()
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        stop.clear()
+
+
+def test_closing_a_pool_whose_manager_thread_is_gone_leaves_no_worker(monkeypatch):
+    """When the pool's manager thread has died (a worker killed under it), shutdown tells
+    no idle worker to exit; it waited for work forever and grc's exit joined it: the
+    command hung after Ctrl-C (reproduced with two SIGINTs 10 ms apart into grc sweep)."""
+    import os
+
+    from grc.run import workers
+
+    pool = workers.make_executor("process", 2)
+    pool.submit(os.getpid).result(timeout=60)  # the workers are up, idle
+    processes = list(pool._processes.values())
+    real = pool.shutdown
+    monkeypatch.setattr(pool, "shutdown", lambda **kw: None)  # nobody tells them to exit
+    try:
+        workers.close(pool, grace_s=0.2)
+        assert not any(p.is_alive() for p in processes)
+    finally:
+        for p in processes:
+            if p.is_alive():
+                p.kill()
+        real(wait=True)

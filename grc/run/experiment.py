@@ -41,7 +41,7 @@ import numpy as np
 from grc import __version__
 from grc.run import stop, workers
 from grc.run.folder import Lock, Started, discard_partial, keep_aborted, log_status, make_dirs, write_atomic
-from grc.run.workers import make_executor  # noqa: F401  (the CLI's entry point to executors)
+from grc.run.workers import close as close_executor, make_executor  # noqa: F401  (the CLI's entry points)
 from grc.core.control import ControllerSpec
 from grc.core.errors import UsageError
 from grc.plan import Plan, plan_scenario

@@ -49,11 +49,22 @@ def _handler(signum, frame) -> None:
     request()
 
 
+def _request_only(signum, frame) -> None:
+    request()
+
+
 def install() -> None:
     """Make SIGINT request a stop (for worker processes: ``ProcessPoolExecutor(initializer=install)``),
-    and let through a SIGINT held back while the worker started (``held``)."""
+    and let through a SIGINT held back while the worker started (``held``).
+
+    In a worker every Ctrl-C only requests the stop, the second too: raised wherever the
+    worker is (unpickling its next task), it killed the worker with a traceback, broke
+    the pool, and the pool's manager thread died on it (CPython 3.11 sets an exception on
+    a cancelled future), leaving the other worker waiting for work forever and
+    ``grc sweep`` hung at exit. The parent's second Ctrl-C interrupts the parent, and its
+    workers go with it (``grc.run.workers.close``)."""
     clear()
-    signal.signal(signal.SIGINT, _handler)
+    signal.signal(signal.SIGINT, _request_only)
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 

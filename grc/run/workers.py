@@ -31,6 +31,7 @@ from grc.run import stop
 PARENT_POLL_S = 0.5
 PR_SET_PDEATHSIG = 1
 SCHEDULER_TIMEOUT_S = 10
+CLOSE_GRACE_S = 5.0  # an idle worker exits in milliseconds once told; one that is not told never does
 
 
 def die_with_parent(parent: int) -> None:
@@ -81,6 +82,35 @@ def make_executor(kind: str, workers: int, scheduler: str | None = None) -> Exec
 
     return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
                                initializer=worker_init, initargs=(os.getpid(),))
+
+
+def close(executor: Executor | None, grace_s: float | None = None) -> None:
+    """Shut ``executor`` down without waiting for what has not started, and leave no pool
+    worker running: each gets ``grace_s`` to exit, then is killed.
+
+    ``shutdown`` alone relies on the pool's manager thread to tell the workers to exit;
+    when that thread has died (a worker killed under it: on CPython 3.11 it can die of
+    an ``InvalidStateError`` on a cancelled future) an idle worker waits for work forever,
+    and the interpreter's exit waits for the worker: the command hangs.
+
+    Parameters
+    ----------
+    executor : Executor or None
+        From ``make_executor`` (None: inline, nothing to do).
+    grace_s : float, optional
+        Seconds the workers get to exit by themselves (default ``CLOSE_GRACE_S``).
+    """
+    if executor is None:
+        return
+    processes = list((getattr(executor, "_processes", None) or {}).values())  # gone after shutdown
+    executor.shutdown(wait=False, cancel_futures=True)
+    deadline = time.monotonic() + (CLOSE_GRACE_S if grace_s is None else grace_s)
+    for p in processes:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in processes:
+        if p.is_alive():
+            p.kill()
+            p.join(5)
 
 
 class DaskExecutor(Executor):
