@@ -76,6 +76,11 @@ class GrcGroup(click.Group):
                 raise
             click.echo(f"grc: error: {short(str(e))}", err=True)
             ctx.exit(e.exit_code)
+        except KeyboardInterrupt:  # Ctrl-C before a run's own handling (loading, planning): click said
+            if ctx.obj and ctx.obj.get("debug"):  # "Aborted!" and exit 1, a failure
+                raise
+            click.echo("\ninterrupted", err=True)
+            ctx.exit(130)
 
 
 @click.group(cls=GrcGroup, context_settings={"help_option_names": ["-h", "--help"]})

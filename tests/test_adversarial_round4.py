@@ -421,3 +421,16 @@ def test_closing_a_pool_whose_manager_thread_is_gone_leaves_no_worker(monkeypatc
             if p.is_alive():
                 p.kill()
         real(wait=True)
+
+
+def test_ctrl_c_before_a_run_starts_is_exit_130_not_a_failure(monkeypatch):
+    """Ctrl-C while grc loads or plans (before the run's own handler) printed click's
+    'Aborted!' with exit 1, a failure; an interrupted run is 130."""
+    from grc.cli import main as cli_main
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli_main, "load_scenario", interrupted)
+    r = CliRunner().invoke(main, ["scenarios", "show", "quick"])
+    assert r.exit_code == 130 and "interrupted" in r.output and "Aborted" not in r.output, r.output
