@@ -307,6 +307,15 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
         pts, recorded_runs = sw.recorded_grid(out)
         keys = list(pts[0].values) if pts else []
         opts["runs"] = opts["runs"] or recorded_runs
+        if texts:  # given with --resume, a grid must be the recorded one: it was ignored, and success reported
+            try:
+                given = sw.points(sw.parse_grid(texts))
+            except FieldError as e:
+                raise click.BadParameter(str(e), param_hint="--set") from None
+            if not sw.same_points(given, pts):
+                raise click.BadParameter(f"the grid is not the one recorded in {out / sw.SWEEP_JSON} "
+                                         f"({len(pts)} points of {', '.join(keys) or 'no key'}); drop --set to "
+                                         "resume that sweep, or use another --out", param_hint="--set")
     else:
         if not texts:
             raise click.BadParameter("give at least one axis, e.g. --set perception.influence=0.001,0.01",

@@ -434,3 +434,20 @@ def test_ctrl_c_before_a_run_starts_is_exit_130_not_a_failure(monkeypatch):
     monkeypatch.setattr(cli_main, "load_scenario", interrupted)
     r = CliRunner().invoke(main, ["scenarios", "show", "quick"])
     assert r.exit_code == 130 and "interrupted" in r.output and "Aborted" not in r.output, r.output
+
+
+def test_resume_with_another_grid_is_refused_not_ignored(tmp_path):
+    """``grc sweep S --set K=OTHER --out X --resume`` resumed X's recorded grid, ignored
+    the --set and reported success: the user believed the other values done."""
+    from grc.run import sweep
+
+    out = tmp_path / "sw"
+    out.mkdir()
+    text = json.dumps(RECORD)
+    (out / "sweep.json").write_text(text)
+    r = CliRunner().invoke(main, ["sweep", "quick", "--out", str(out), "--resume", "--quiet",
+                                  "--set", "perception.influence=0.004"])
+    assert r.exit_code == 2 and "not the one recorded" in r.output, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["sweep.json"] and (out / "sweep.json").read_text() == text
+    recorded, _ = sweep.recorded_grid(out)
+    assert sweep.same_points(sweep.points(sweep.parse_grid(("perception.influence=5e-3",))), recorded)

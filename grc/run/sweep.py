@@ -119,6 +119,15 @@ def points(grid: dict[str, list[tuple[str, Any]]]) -> list[Point]:
     return out
 
 
+def same_points(a: list[Point], b: list[Point]) -> bool:
+    """Whether two grids have the same points (values compared as ``parse_grid`` does:
+    0.1, 0.10 and 1e-1 alike), in any order and whatever their names."""
+    def key(p: Point) -> str:
+        return json.dumps({k: _same_value(v) for k, v in p.values.items()}, sort_keys=True)
+
+    return sorted(map(key, a)) == sorted(map(key, b))
+
+
 def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point]) -> dict[str, Any]:
     """The content of ``sweep.json`` (HELPERS.md interface 5)."""
     return {"scenario": scenario, "keys": keys, "runs": runs,
