@@ -451,3 +451,23 @@ def test_resume_with_another_grid_is_refused_not_ignored(tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["sweep.json"] and (out / "sweep.json").read_text() == text
     recorded, _ = sweep.recorded_grid(out)
     assert sweep.same_points(sweep.points(sweep.parse_grid(("perception.influence=5e-3",))), recorded)
+
+
+# ---------------------------------------------------------------- recover
+
+
+@pytest.mark.parametrize("where", ["name too long", "file in the way"])
+def test_recover_to_a_path_that_cannot_be_is_bad_input(tmp_path, where):
+    """``grc logs recover X --out <300 characters>.mcap`` (or under a file) was exit 1, a
+    failure, for what is bad input."""
+    from test_report import write_experiment
+
+    exp = write_experiment(tmp_path / "e", controllers=["open-loop"], runs=1, frames=False)
+    log = next(exp.rglob("run-000.mcap"))
+    part = tmp_path / "run-000.mcap.part"
+    part.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
+    (tmp_path / "file").write_text("x")
+    out = tmp_path / ("a" * 300 + ".mcap") if where == "name too long" else tmp_path / "file" / "r.mcap"
+    r = CliRunner().invoke(main, ["logs", "recover", str(part), "--out", str(out)])
+    assert r.exit_code == 2 and "cannot write recovered log" in r.output, r.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["e", "file", "run-000.mcap.part"]

@@ -19,6 +19,7 @@ Anything else is refused with ``LogError`` and nothing is left behind.
 
 from __future__ import annotations
 
+import errno
 import io
 import os
 import stat
@@ -245,8 +246,10 @@ def recover(src: str | os.PathLike[str], out: str | os.PathLike[str] | None = No
     try:
         target.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".recovering", dir=target.parent)
-    except OSError as err:
-        raise LogError(f"{target}: cannot write recovered log: {err.strerror or err}") from None
+    except OSError as err:  # a name too long or a file in the way is bad input (exit 2), a full disk a failure
+        bad = err.errno in (errno.ENOTDIR, errno.ENAMETOOLONG, errno.EEXIST)
+        raise (LogInputError if bad else LogError)(f"{target}: cannot write recovered log: "
+                                                   f"{err.strerror or err}") from None
     tmp = Path(tmp_name)
     try:
         with os.fdopen(fd, "wb") as f:
