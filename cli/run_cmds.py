@@ -132,6 +132,27 @@ def _check_executor(opts: dict) -> None:
                                  "add it, or drop --scheduler", param_hint="--scheduler")
 
 
+def _sweep_started_options(out: Path, given: dict, started: dict) -> dict:
+    """With ``sweep --resume``: the options the sweep was started with (``sweep.json``);
+    a contradicting explicit option is refused (exit 2)."""
+    recorded = {"runs": started["runs"], "seed": started["seed"], "backend": started["backend"],
+                "controller_names": tuple(started["controllers"] or ()), "camera_every": started["camera_every"],
+                "timeout": started["timeout"]}
+    flags = {"runs": "--runs", "seed": "--seed", "backend": "--backend", "controller_names": "--controller",
+             "camera_every": "--camera-every", "timeout": "--timeout"}
+    clash = []
+    for key, flag in flags.items():
+        v = _explicit(key, given.get(key)) if key in ("camera_every", "timeout") else given.get(key)
+        v = (tuple(v) or None) if key == "controller_names" else v
+        w = recorded[key] or None if key == "controller_names" else recorded[key]
+        if v is not None and v != w:
+            clash.append(f"{flag} {v!r} (started with {'the scenario' + chr(39) + 's' if w is None else repr(w)})")
+    if clash:
+        raise click.BadParameter(f"{out} was started with other options: {'; '.join(clash)}; drop them to resume it",
+                                 param_hint="--resume")
+    return {**given, **recorded}
+
+
 def _started_options(exp_dir: Path, given: dict) -> dict:
     """With ``--resume``: the options ``exp_dir`` was started with; a contradicting explicit
     option is refused (exit 2)."""
@@ -306,7 +327,11 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     if resume:
         pts, recorded_runs = sw.recorded_grid(out)
         keys = list(pts[0].values) if pts else []
-        opts["runs"] = opts["runs"] or recorded_runs
+        started = sw.recorded_options(out)
+        if started is None:  # a sweep.json of an older grc: its runs are all there is
+            opts["runs"] = opts["runs"] or recorded_runs
+        else:  # what the sweep started with, for the points it never reached (no folder of their own)
+            opts = _sweep_started_options(out, opts, started)
         if texts:  # given with --resume, a grid must be the recorded one: it was ignored, and success reported
             try:
                 given = sw.points(sw.parse_grid(texts))
@@ -349,7 +374,9 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     options = experiment.Options(backend=first["backend"] or s0.backend.name, camera_every=first["camera_every"],
                                  timeout=first["timeout"], backend_options=first.get("backend_options") or {})
     runs = opts["runs"] or s0.runs
-    record = sw.sweep_record(s0.name, keys, runs, pts)
+    record = sw.sweep_record(s0.name, keys, runs, pts, {
+        "runs": opts["runs"], "controllers": list(opts["controller_names"]) or None, "seed": opts["seed"],
+        "backend": opts["backend"], "camera_every": opts["camera_every"], "timeout": opts["timeout"]})
     from grc.run.folder import Lock, make_dirs
 
     make_dirs(out)
@@ -361,7 +388,7 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
         lock.release()
         raise
     todo = sum(len(experiment.pending(t)) for _, _, t, _ in specs)
-    click.echo(f"{s0.name}: {len(pts)} points x {total // len(pts)} executions, {total - todo} already complete, "
+    click.echo(f"{s0.name}: {len(pts)} points, {total} executions, {total - todo} already complete, "
                f"backend {options.backend} -> {out}", err=True)
     hint = shlex.join(["grc", "sweep", scenario_file, "--out", str(out), "--resume"])
     try:

@@ -471,3 +471,24 @@ def test_recover_to_a_path_that_cannot_be_is_bad_input(tmp_path, where):
     r = CliRunner().invoke(main, ["logs", "recover", str(part), "--out", str(out)])
     assert r.exit_code == 2 and "cannot write recovered log" in r.output, r.output
     assert sorted(p.name for p in tmp_path.iterdir()) == ["e", "file", "run-000.mcap.part"]
+
+
+def test_resume_runs_a_point_the_sweep_never_reached_with_the_sweeps_options(tmp_path):
+    """A sweep killed before it reached a point: --resume ran that point with all the
+    scenario's controllers (not the --controller given) and with the first point's run
+    count (sweep.json's runs), not the point's own ``experiment.runs``."""
+    out = tmp_path / "sw"
+    out.mkdir()
+    record = {"scenario": "quick", "keys": ["experiment.runs"], "runs": 1,
+              "points": [{"name": "experiment.runs-2", "values": {"experiment.runs": 2},
+                          "experiment": "experiment.runs-2/quick"}],
+              "options": {"runs": None, "controllers": ["open-loop"], "seed": None, "backend": None,
+                          "camera_every": 0, "timeout": 600.0}}
+    (out / "sweep.json").write_text(json.dumps(record))
+    r = CliRunner().invoke(main, ["sweep", "quick", "--out", str(out), "--resume", "--quiet", "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    exp = out / "experiment.runs-2" / "quick"
+    assert sorted(p.name for p in exp.iterdir() if p.is_dir()) == ["open-loop"]
+    assert sorted(p.name for p in (exp / "open-loop").iterdir()) == ["run-000.mcap", "run-001.mcap"]
+    r = CliRunner().invoke(main, ["sweep", "quick", "--out", str(out), "--resume", "--runs", "3"])
+    assert r.exit_code == 2 and "--runs 3 (started with the scenario's)" in r.output, r.output

@@ -88,6 +88,8 @@ def test_sweep_runs_every_point_writes_sweep_json_and_resumes(tmp_path):
     r = grc(*args)
     assert r.exit_code == 0, r.output
     record = json.loads((out / "sweep.json").read_text())
+    assert record.pop("options") == {"runs": 1, "controllers": ["open-loop", "grc-one-step"], "seed": None,
+                                     "backend": None, "camera_every": 0, "timeout": 600.0}
     assert record == {"scenario": "quick", "keys": ["perception.influence"], "runs": 1, "points": [
         {"name": "perception.influence-0.002", "values": {"perception.influence": 0.002},
          "experiment": "perception.influence-0.002/quick"},

@@ -7,7 +7,12 @@ DIR/<point> --set ...`` makes, named by the swept values (``perception.influence
 
     {"scenario": "paper", "keys": ["perception.influence"], "runs": 5,
      "points": [{"name": "perception.influence-0.001", "values": {"perception.influence": 0.001},
-                 "experiment": "perception.influence-0.001/paper"}, ...]}
+                 "experiment": "perception.influence-0.001/paper"}, ...],
+     "options": {"runs": 5, "controllers": null, "seed": null, "backend": null, "camera_every": 10,
+                 "timeout": 600.0}}
+
+``options`` (what the sweep was started with; null: each point's scenario decides) lets
+``--resume`` run a point the sweep never reached the way the sweep would have.
 """
 
 from __future__ import annotations
@@ -128,10 +133,37 @@ def same_points(a: list[Point], b: list[Point]) -> bool:
     return sorted(map(key, a)) == sorted(map(key, b))
 
 
-def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point]) -> dict[str, Any]:
-    """The content of ``sweep.json`` (HELPERS.md interface 5)."""
-    return {"scenario": scenario, "keys": keys, "runs": runs,
-            "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{scenario}"} for p in pts]}
+OPTION_TYPES = {"runs": int, "controllers": list, "seed": int, "backend": str, "camera_every": int,
+                "timeout": (int, float)}
+
+
+def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point],
+                 options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The content of ``sweep.json`` (HELPERS.md interface 5); ``options``: what the
+    sweep was started with (``OPTION_TYPES``; None where each point's scenario decides),
+    so that ``--resume`` runs a point the sweep never reached as it would have run."""
+    record = {"scenario": scenario, "keys": keys, "runs": runs,
+              "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{scenario}"} for p in pts]}
+    if options is not None:
+        record["options"] = options
+    return record
+
+
+def recorded_options(out: Path) -> dict[str, Any] | None:
+    """The ``options`` of ``out/sweep.json``, or None for a record without them (an older
+    grc's). ``UsageError`` for options of the wrong type: guessing would resume another sweep."""
+    path = Path(out) / SWEEP_JSON
+    try:
+        options = json.loads(path.read_text()).get("options")
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return None
+    if options is None:
+        return None
+    ok = isinstance(options, dict) and set(options) == set(OPTION_TYPES) and all(
+        v is None or (isinstance(v, OPTION_TYPES[k]) and not isinstance(v, bool)) for k, v in options.items())
+    if not ok or not all(isinstance(c, str) for c in options.get("controllers") or []):
+        raise UsageError(f"{path}: \"options\" is not what grc sweep records; not resumed (fix or remove the file)")
+    return options
 
 
 def check_same_sweep(out: Path, record: dict[str, Any]) -> None:
