@@ -492,3 +492,14 @@ def test_resume_runs_a_point_the_sweep_never_reached_with_the_sweeps_options(tmp
     assert sorted(p.name for p in (exp / "open-loop").iterdir()) == ["run-000.mcap", "run-001.mcap"]
     r = CliRunner().invoke(main, ["sweep", "quick", "--out", str(out), "--resume", "--runs", "3"])
     assert r.exit_code == 2 and "--runs 3 (started with the scenario's)" in r.output, r.output
+
+
+@pytest.mark.parametrize("field", ["perception.influence", "camera.px_per_mm", "experiment.runs", "start"])
+def test_an_integer_past_floats_range_is_refused_naming_the_field(field):
+    """``--set perception.influence=1000...0`` (400 zeros) crashed with 'OverflowError:
+    int too large to convert to float'."""
+    huge = "1" + "0" * 400
+    value = f"[0, 0, {huge}]" if field == "start" else huge
+    r = _show("quick", "--set", f"{field}={value}")
+    assert r.exit_code == 2 and field in r.output and not isinstance(r.exception, OverflowError), r.output
+    assert len(r.output.strip().splitlines()) == 1

@@ -129,7 +129,10 @@ def coerce(value: Any, tp: Any, field: str) -> Any:
             raise FieldError(field, f"expected a number, got {value!r}")
         if value != value or value in (float("inf"), float("-inf")):
             raise FieldError(field, f"must be finite, got {value!r}")
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer past float's range (1e309 written out): was a traceback
+            raise FieldError(field, f"must be finite, got an integer of about {int(value.bit_length() * 0.30103) + 1} digits") from None
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise FieldError(field, f"expected an integer, got {value!r}")

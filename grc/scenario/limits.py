@@ -160,6 +160,10 @@ def check_name(value: Any, field: str, folder: bool) -> None:
 
 
 def _at_most(value: float, limit: float, field: str, what: str, constant: str) -> None:
+    try:
+        value = float(value)
+    except OverflowError:  # an integer past float's range (runs: 1 and 400 zeros): was a traceback
+        value = math.inf
     require(math.isfinite(value) and value <= limit, field,
             f"{what} would be {value:.3g}, more than the limit {limit:.3g} (limits.{constant})")
 
