@@ -217,8 +217,10 @@ def run_jobs(jobs: list[Job], options: Options, executor: Executor | None,
             on_done(j, workers.execute_task(j.scenario, j.plan, j.task, options))
         return
     fn = workers.execute_returning_log if getattr(executor, "returns_logs", False) else workers.execute_task
-    with stop.held():  # a pool starts its workers in submit: a Ctrl-C must not kill them half-started
-        futures: dict[Future, Job] = {executor.submit(fn, j.scenario, j.plan, j.task, options): j for j in jobs}
+    futures: dict[Future, Job] = {}
+    for j in jobs:  # a pool starts its workers in submit: a Ctrl-C must not kill them half-started; held per
+        with stop.held():  # submit, so in a sweep of many jobs a Ctrl-C does not wait for all to be pickled
+            futures[executor.submit(fn, j.scenario, j.plan, j.task, options)] = j
     waiting = set(futures)
     try:
         while waiting:
