@@ -503,3 +503,33 @@ def test_an_integer_past_floats_range_is_refused_naming_the_field(field):
     r = _show("quick", "--set", f"{field}={value}")
     assert r.exit_code == 2 and field in r.output and not isinstance(r.exception, OverflowError), r.output
     assert len(r.output.strip().splitlines()) == 1
+
+
+# ---------------------------------------------------------------- check --update
+
+
+@pytest.mark.parametrize("trap", ["link at the temporary name", "fifo"])
+def test_check_update_never_writes_through_a_link_or_over_a_fifo(tmp_path, trap):
+    """``grc check --update``: a symlink at BASELINE.part made it overwrite the file the
+    link named (the user's), and a FIFO at BASELINE was replaced by a regular file."""
+    import os
+    import stat
+
+    from grc.core.errors import BaselineError
+    from grc.report import baseline
+
+    precious = tmp_path / "precious.txt"
+    precious.write_text("mine\n")
+    target = tmp_path / "base.json"
+    if trap == "fifo":
+        os.mkfifo(target)
+    else:
+        os.symlink(precious, tmp_path / "base.json.part")
+    with pytest.raises(BaselineError) as err:
+        baseline.write_baseline(target, {"format": baseline.BASELINE_FORMAT, "controllers": {}})
+    assert err.value.exit_code == 2 and str(target) in str(err.value)
+    assert precious.read_text() == "mine\n"
+    if trap == "fifo":
+        assert stat.S_ISFIFO(os.lstat(target).st_mode)
+    else:
+        assert (tmp_path / "base.json.part").is_symlink() and not os.path.lexists(target)

@@ -222,13 +222,19 @@ def write_baseline(path: str | os.PathLike[str], stats: Mapping[str, Any]) -> Pa
         ``statistics`` output.
     """
     path = Path(path)
+    if os.path.exists(path) and not path.is_file():  # a FIFO or device: replacing it is not writing it
+        raise BaselineError(f"{path}: exists and is not a regular file; not replaced")
     tmp = path.with_name(path.name + ".part")
+    data = (json.dumps(stats, indent=2, sort_keys=False) + "\n").encode("utf-8")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_text(json.dumps(stats, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+        # never through a link at the temporary name: the file it names is not ours to overwrite
+        with open(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o666), "wb") as f:
+            f.write(data)
         os.replace(tmp, path)
     except OSError as err:
-        tmp.unlink(missing_ok=True)
+        if not tmp.is_symlink():  # a link there was not ours (O_NOFOLLOW refused it): left as it was
+            tmp.unlink(missing_ok=True)
         raise BaselineError(f"{path}: cannot write baseline: {err.strerror or err}") from None
     return path
 
