@@ -376,7 +376,8 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     runs = opts["runs"] or s0.runs
     record = sw.sweep_record(s0.name, keys, runs, pts, {
         "runs": opts["runs"], "controllers": list(opts["controller_names"]) or None, "seed": opts["seed"],
-        "backend": opts["backend"], "camera_every": opts["camera_every"], "timeout": opts["timeout"]})
+        "backend": opts["backend"], "camera_every": opts["camera_every"], "timeout": opts["timeout"]},
+        [s.name for s, _, _, _ in specs])
     from grc.run.folder import Lock, make_dirs
 
     make_dirs(out)

@@ -533,3 +533,15 @@ def test_check_update_never_writes_through_a_link_or_over_a_fifo(tmp_path, trap)
         assert stat.S_ISFIFO(os.lstat(target).st_mode)
     else:
         assert (tmp_path / "base.json.part").is_symlink() and not os.path.lexists(target)
+
+
+def test_a_sweep_over_the_scenario_name_records_each_points_own_folder(tmp_path):
+    """``--set name=qa,qb``: sweep.json gave every point the first point's scenario
+    folder (name-qb/qa), so ``grc report`` skipped every point but the first."""
+    out = tmp_path / "sw"
+    r = CliRunner().invoke(main, ["sweep", "quick", "--set", "name=qa,qb", "--runs", "1", "--controller", "open-loop",
+                                  "--camera-every", "0", "--workers", "1", "--quiet", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    record = json.loads((out / "sweep.json").read_text())
+    assert [p["experiment"] for p in record["points"]] == ["name-qa/qa", "name-qb/qb"]
+    assert all((out / p["experiment"] / "open-loop" / "run-000.mcap").is_file() for p in record["points"])

@@ -138,12 +138,16 @@ OPTION_TYPES = {"runs": int, "controllers": list, "seed": int, "backend": str, "
 
 
 def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point],
-                 options: dict[str, Any] | None = None) -> dict[str, Any]:
+                 options: dict[str, Any] | None = None, names: list[str] | None = None) -> dict[str, Any]:
     """The content of ``sweep.json`` (HELPERS.md interface 5); ``options``: what the
     sweep was started with (``OPTION_TYPES``; None where each point's scenario decides),
-    so that ``--resume`` runs a point the sweep never reached as it would have run."""
+    so that ``--resume`` runs a point the sweep never reached as it would have run;
+    ``names``: each point's scenario name (default ``scenario``), which differ when the
+    sweep's axis is ``name`` itself."""
+    names = names or [scenario] * len(pts)
     record = {"scenario": scenario, "keys": keys, "runs": runs,
-              "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{scenario}"} for p in pts]}
+              "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{n}"}
+                         for p, n in zip(pts, names)]}
     if options is not None:
         record["options"] = options
     return record
