@@ -41,7 +41,7 @@ import numpy as np
 from grc import __version__
 from grc.run import stop, workers
 from grc.run.folder import Lock, Started, discard_partial, keep_aborted, log_status, make_dirs, write_atomic
-from grc.run.workers import make_executor  # noqa: F401  (the CLI's entry point to executors)
+from grc.run.workers import close as close_executor, make_executor  # noqa: F401  (the CLI's entry points)
 from grc.core.control import ControllerSpec
 from grc.core.errors import UsageError
 from grc.plan import Plan, plan_scenario
@@ -217,7 +217,10 @@ def run_jobs(jobs: list[Job], options: Options, executor: Executor | None,
             on_done(j, workers.execute_task(j.scenario, j.plan, j.task, options))
         return
     fn = workers.execute_returning_log if getattr(executor, "returns_logs", False) else workers.execute_task
-    futures: dict[Future, Job] = {executor.submit(fn, j.scenario, j.plan, j.task, options): j for j in jobs}
+    futures: dict[Future, Job] = {}
+    for j in jobs:  # a pool starts its workers in submit: a Ctrl-C must not kill them half-started; held per
+        with stop.held():  # submit, so in a sweep of many jobs a Ctrl-C does not wait for all to be pickled
+            futures[executor.submit(fn, j.scenario, j.plan, j.task, options)] = j
     waiting = set(futures)
     try:
         while waiting:

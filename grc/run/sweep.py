@@ -7,7 +7,12 @@ DIR/<point> --set ...`` makes, named by the swept values (``perception.influence
 
     {"scenario": "paper", "keys": ["perception.influence"], "runs": 5,
      "points": [{"name": "perception.influence-0.001", "values": {"perception.influence": 0.001},
-                 "experiment": "perception.influence-0.001/paper"}, ...]}
+                 "experiment": "perception.influence-0.001/paper"}, ...],
+     "options": {"runs": 5, "controllers": null, "seed": null, "backend": null, "camera_every": 10,
+                 "timeout": 600.0}}
+
+``options`` (what the sweep was started with; null: each point's scenario decides) lets
+``--resume`` run a point the sweep never reached the way the sweep would have.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from grc.scenario import limits
 from grc.scenario import overrides as ov
 
 SWEEP_JSON = "sweep.json"
+_POINT_NAME = re.compile(r"[A-Za-z0-9_+][A-Za-z0-9._+-]*")  # what points() makes: one folder, never . or ..
 
 
 @dataclass(frozen=True)
@@ -77,6 +83,12 @@ def parse_grid(assignments: tuple[str, ...]) -> dict[str, list[tuple[str, Any]]]
                 also = "" if twin == t else f" (also as {twin!r})"
                 raise FieldError(path, f"value {t!r} is given twice{also}; list each value once")
             seen[_same_value(v)] = t
+    size = 1
+    for values in grid.values():
+        size *= len(values)
+    if size > limits.MAX_SWEEP_POINTS:  # before the product is built: 1000^3 points filled the memory
+        raise FieldError(", ".join(grid), f"the grid has {size:,} points ({' x '.join(str(len(v)) for v in grid.values())}), "
+                         f"more than {limits.MAX_SWEEP_POINTS:,} (limits.MAX_SWEEP_POINTS)")
     return grid
 
 
@@ -112,10 +124,50 @@ def points(grid: dict[str, list[tuple[str, Any]]]) -> list[Point]:
     return out
 
 
-def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point]) -> dict[str, Any]:
-    """The content of ``sweep.json`` (HELPERS.md interface 5)."""
-    return {"scenario": scenario, "keys": keys, "runs": runs,
-            "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{scenario}"} for p in pts]}
+def same_points(a: list[Point], b: list[Point]) -> bool:
+    """Whether two grids have the same points (values compared as ``parse_grid`` does:
+    0.1, 0.10 and 1e-1 alike), in any order and whatever their names."""
+    def key(p: Point) -> str:
+        return json.dumps({k: _same_value(v) for k, v in p.values.items()}, sort_keys=True)
+
+    return sorted(map(key, a)) == sorted(map(key, b))
+
+
+OPTION_TYPES = {"runs": int, "controllers": list, "seed": int, "backend": str, "camera_every": int,
+                "timeout": (int, float)}
+
+
+def sweep_record(scenario: str, keys: list[str], runs: int, pts: list[Point],
+                 options: dict[str, Any] | None = None, names: list[str] | None = None) -> dict[str, Any]:
+    """The content of ``sweep.json`` (HELPERS.md interface 5); ``options``: what the
+    sweep was started with (``OPTION_TYPES``; None where each point's scenario decides),
+    so that ``--resume`` runs a point the sweep never reached as it would have run;
+    ``names``: each point's scenario name (default ``scenario``), which differ when the
+    sweep's axis is ``name`` itself."""
+    names = names or [scenario] * len(pts)
+    record = {"scenario": scenario, "keys": keys, "runs": runs,
+              "points": [{"name": p.name, "values": p.values, "experiment": f"{p.name}/{n}"}
+                         for p, n in zip(pts, names)]}
+    if options is not None:
+        record["options"] = options
+    return record
+
+
+def recorded_options(out: Path) -> dict[str, Any] | None:
+    """The ``options`` of ``out/sweep.json``, or None for a record without them (an older
+    grc's). ``UsageError`` for options of the wrong type: guessing would resume another sweep."""
+    path = Path(out) / SWEEP_JSON
+    try:
+        options = json.loads(path.read_text()).get("options")
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return None
+    if options is None:
+        return None
+    ok = isinstance(options, dict) and set(options) == set(OPTION_TYPES) and all(
+        v is None or (isinstance(v, OPTION_TYPES[k]) and not isinstance(v, bool)) for k, v in options.items())
+    if not ok or not all(isinstance(c, str) for c in options.get("controllers") or []):
+        raise UsageError(f"{path}: \"options\" is not what grc sweep records; not resumed (fix or remove the file)")
+    return options
 
 
 def check_same_sweep(out: Path, record: dict[str, Any]) -> None:
@@ -136,9 +188,26 @@ def check_same_sweep(out: Path, record: dict[str, Any]) -> None:
 
 
 def recorded_grid(out: Path) -> tuple[list[Point], int]:
-    """The points and runs of the sweep recorded in ``out/sweep.json`` (for ``--resume``)."""
+    """The points and runs of the sweep recorded in ``out/sweep.json`` (for ``--resume``).
+
+    The file is checked as input: each point's name must be one folder name as
+    ``points`` makes them (a name ``../x`` or ``/x`` would resume a point outside ``out``),
+    names are distinct, and ``runs`` is a whole number in 1..``limits.MAX_RUNS`` (``-3``
+    resumed nothing and said so with exit 0). ``UsageError`` (exit 2) otherwise."""
+    path = Path(out) / SWEEP_JSON
     try:
-        data = json.loads((Path(out) / SWEEP_JSON).read_text())
-        return [Point(p["name"], dict(p["values"])) for p in data["points"]], int(data["runs"])
+        data = json.loads(path.read_text())
+        pts = [Point(p["name"], dict(p["values"])) for p in data["points"]]
+        runs = data["runs"]
     except (OSError, ValueError, KeyError, TypeError, RecursionError):
         raise UsageError(f"nothing to resume in {out} (no readable {SWEEP_JSON})") from None
+    for i, p in enumerate(pts):
+        if not (isinstance(p.name, str) and _POINT_NAME.fullmatch(p.name) and len(p.name) <= 255):
+            raise UsageError(f"{path}: points[{i}].name {str(p.name)[:80]!r} is not a folder name grc makes; "
+                             "not resumed (fix or remove the file)")
+    if len({p.name for p in pts}) != len(pts):
+        raise UsageError(f"{path}: two points share a name; not resumed (fix or remove the file)")
+    if not (isinstance(runs, int) and not isinstance(runs, bool) and 1 <= runs <= limits.MAX_RUNS):
+        raise UsageError(f"{path}: runs must be a whole number from 1 to {limits.MAX_RUNS}, got {runs!r}; "
+                         "not resumed")
+    return pts, runs
