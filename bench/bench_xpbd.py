@@ -12,7 +12,7 @@ actuator noise: physics only), and prints, in CPU seconds (``process_time``, one
 the import and first-call cost (numba compile or cache load), the first execution of
 the path, and the best of the following executions; plus per execution the largest
 reaction force, displacement, peak displaced area, inverted triangles and vertices
-inside the robot. pymunk's engine takes 0.63 s for the same path (deep-foam.md).
+inside the robot. ``--backend`` compares with pymunk side by side.
 
 ``--physics`` adds the figures the tests check, with numbers: a full-width push of the
 80 mm edge 10..50 mm into an 80 x 80 mm block pinned along its far edge (reaction,
@@ -175,20 +175,22 @@ def gap_figures() -> None:
         print(f"  after {n} settle substeps: residual {left:.3f} mm")
 
 
-def backend_physics(scenario, states: np.ndarray, model: str, repeat: int) -> list[float]:
+def backend_physics(scenario, states: np.ndarray, models: tuple[str, ...], repeat: int) -> dict[str, list[float]]:
     """CPU seconds of ``move_to`` summed over the path (the backend's physics: engine,
-    guards, the rigid-path check; no camera), per execution through ``SimBackend``."""
+    guards, the rigid-path check; no camera), per execution through ``SimBackend``, the
+    models alternating execution by execution (the machine's load then hits them alike)."""
     from grc.backends.sim.backend import SimBackend
 
-    backend = SimBackend(scenario, model=model)
-    out = []
+    backends = {m: SimBackend(scenario, model=m) for m in models}
+    out: dict[str, list[float]] = {m: [] for m in models}
     for seed in range(repeat + 1):
-        backend.reset(seed)
-        t = time.process_time()
-        for state in states[1:]:
-            backend.move_to(state)
-        out.append(time.process_time() - t)
-    return out[1:]  # the first pays the numba cache load
+        for model, backend in backends.items():
+            backend.reset(seed)
+            t = time.process_time()
+            for state in states[1:]:
+                backend.move_to(state)
+            out[model].append(time.process_time() - t)
+    return {m: ts[1:] for m, ts in out.items()}  # the first pays the numba cache load
 
 
 def main() -> None:
@@ -221,15 +223,18 @@ def main() -> None:
     best = min(runs, key=lambda r: r["physics_s"])
     print(f"warm executions: physics best {best['physics_s']:.3f} s, "
           f"median {float(np.median([r['physics_s'] for r in runs])):.3f} s per paper path "
-          f"(target <= 0.3 s; pymunk 0.63 s)")
+          f"(target <= 0.3 s)")
     print(f"per execution: peak reaction {best['force_n']:.1f} N, max displacement {best['disp_mm']:.1f} mm, "
           f"peak displaced area {best['area_mm2']:.0f} mm^2, inverted triangles {best['inverted']}, "
           f"vertices inside the robot {best['inside']}")
     if args.backend:
-        for model in ("xpbd", "pymunk", "quasistatic"):
-            runs = backend_physics(scenario, states, model, args.repeat)
-            print(f"SimBackend model {model}: move_to CPU s per paper path: best {min(runs):.3f}, "
-                  f"median {float(np.median(runs)):.3f} ({len(runs)} executions, warm)")
+        models = ("xpbd", "pymunk", "quasistatic")
+        runs = backend_physics(scenario, states, models, args.repeat)
+        for model in models:
+            print(f"SimBackend model {model}: move_to CPU s per paper path: best {min(runs[model]):.3f}, "
+                  f"median {float(np.median(runs[model])):.3f} ({len(runs[model])} executions, warm, alternating)")
+        ratio = np.array(runs["xpbd"]) / np.array(runs["pymunk"])
+        print(f"xpbd / pymunk, execution by execution: median {float(np.median(ratio)):.3f}")
     if args.physics:
         print("\nfull-width push into an 80 x 80 mm block, far edge pinned:")
         push_figures(1.0)

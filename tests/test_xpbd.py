@@ -573,3 +573,26 @@ def test_bad_input_is_a_backend_error():
     engine.reset(PUSH_START)
     with pytest.raises(BackendError):
         engine.move(np.array([np.nan, 0.0]), 0.0, 1)
+
+
+def test_health_reports_the_planted_faults_of_awake_blocks_only():
+    """``health()``: a vertex planted inside the robot is the deepest, with its depth; a
+    swapped pair of vertices inverts their triangles; a NaN makes it not finite; a
+    block asleep is not looked at."""
+    engine = push_engine()
+    engine.move(np.array([15.0, -10.0]), 0.0, 1)
+    h = engine.health()
+    assert h.finite and h.worst >= 0 and h.displacement > 5.0 and h.inverted.tolist() == [0]
+    assert h.depth < PENETRATION_TOL
+    i = int(np.argmin(np.linalg.norm(engine.rest - [15.0, -25.0], axis=1)))  # 5 mm in from the flat edge (y = -30)
+    engine._x[i] = [15.0, -25.0]
+    h = engine.health()
+    assert h.deepest == i and h.depth == pytest.approx(5.0, abs=1e-9)
+    a, b, _ = engine.triangles[0]
+    engine._x[a], engine._x[b] = engine._x[b].copy(), engine._x[a].copy()
+    assert engine.health().inverted[0] >= 1
+    engine._x[a, 0] = np.nan
+    assert not engine.health().finite
+    engine._awake[:] = False
+    h = engine.health()
+    assert h.worst == -1 and h.deepest == -1 and h.inverted.tolist() == [0] and not h.finite

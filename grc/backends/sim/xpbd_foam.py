@@ -32,13 +32,7 @@ from grc.backends.sim.lattice import MM_PER_M
 from grc.backends.sim.settings import SimSettings
 from grc.backends.sim.xpbd import FoamMaterial, XpbdFoam, XpbdSettings
 from grc.core.errors import BackendError
-from grc.core.geometry import (
-    counter_clockwise,
-    nearest_on_boundary,
-    points_in_polygon,
-    transform_points,
-    triangle_areas,
-)
+from grc.core.geometry import counter_clockwise, transform_points
 
 XPBD_DAMPING = 0.1  # velocity fraction removed per substep at ``Material.damping`` = 1
 MAX_DAMPING = 0.9  # cap: a vertex keeps at least a tenth of its velocity per substep
@@ -129,48 +123,35 @@ class XpbdEngine:
 
     def _check(self) -> None:
         """The guards (module docstring) over the blocks not asleep: a sleeping block is
-        exactly at rest."""
+        exactly at rest (one compiled pass: ``XpbdFoam.health``)."""
         s, f = self.settings, self.foam
-        x = f.positions()
-        if not np.all(np.isfinite(x)):
+        h = f.health()
+        if not h.finite:
             raise BackendError("xpbd: the simulation exploded (vertex positions are not finite)")
-        awake = f._awake  # the engine's active set after the move (read only)
-        if not awake.any():
+        if h.worst < 0:
             return
-        verts = np.flatnonzero(awake[f.block])
-        disp = np.linalg.norm(x[verts] - f.rest[verts], axis=1)
-        worst = int(np.argmax(disp))
-        if disp[worst] > s.xpbd_max_displacement * MM_PER_M:
+        if h.displacement > s.xpbd_max_displacement * MM_PER_M:
             raise BackendError(
-                f"xpbd: a vertex of block {self.names[f.block[verts[worst]]]!r} is {disp[worst]:.0f} mm from rest "
+                f"xpbd: a vertex of block {self.names[f.block[h.worst]]!r} is {h.displacement:.0f} mm from rest "
                 f"(xpbd_max_displacement {s.xpbd_max_displacement * MM_PER_M:.0f} mm): foam carried or flung "
                 "further than foam goes"
             )
-        robot = transform_points(f.pose(), self.body)
-        lo, hi = robot.min(axis=0), robot.max(axis=0)
-        near = verts[np.all((x[verts] >= lo) & (x[verts] <= hi), axis=1)]
-        if len(near):
-            inside = near[points_in_polygon(x[near], robot)]
-            if len(inside):
-                depth = nearest_on_boundary(x[inside], robot)[0]
-                k = int(np.argmax(depth))
-                if depth[k] > s.xpbd_max_tunnel * MM_PER_M:
-                    raise BackendError(
-                        f"xpbd: a vertex of block {self.names[f.block[inside[k]]]!r} is {depth[k]:.1f} mm inside the "
-                        f"robot (xpbd_max_tunnel {s.xpbd_max_tunnel * MM_PER_M:.0f} mm): it tunnelled"
-                    )
-        if s.xpbd_fold_check and len(f.triangles):
-            tris = f.triangles[awake[f.mesh.tri_block]]
-            inverted = triangle_areas(x, tris) <= 0.0
-            if inverted.any():
-                grow = s.xpbd_spacing * MM_PER_M
-                tri_block = f.block[tris[inverted, 0]]
-                folded = sorted({int(b) for b in tri_block} - self._touched(x, lo - grow, hi + grow))
-                if folded:
-                    raise BackendError(
-                        f"xpbd: the foam stayed folded in block(s) {', '.join(repr(self.names[b]) for b in folded)} "
-                        "(triangles inverted where the robot does not touch it): it would never recover"
-                    )
+        if h.deepest >= 0 and h.depth > s.xpbd_max_tunnel * MM_PER_M:
+            raise BackendError(
+                f"xpbd: a vertex of block {self.names[f.block[h.deepest]]!r} is {h.depth:.1f} mm inside the "
+                f"robot (xpbd_max_tunnel {s.xpbd_max_tunnel * MM_PER_M:.0f} mm): it tunnelled"
+            )
+        if s.xpbd_fold_check and h.inverted.any():
+            x = f.positions()
+            robot = transform_points(f.pose(), self.body)
+            grow = s.xpbd_spacing * MM_PER_M
+            touched = self._touched(x, robot.min(axis=0) - grow, robot.max(axis=0) + grow)
+            folded = sorted({int(b) for b in np.flatnonzero(h.inverted)} - touched)
+            if folded:
+                raise BackendError(
+                    f"xpbd: the foam stayed folded in block(s) {', '.join(repr(self.names[b]) for b in folded)} "
+                    "(triangles inverted where the robot does not touch it): it would never recover"
+                )
 
     def _touched(self, x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> set[int]:
         """Blocks with a vertex inside the box ``[lo, hi]`` (mm) round the robot."""

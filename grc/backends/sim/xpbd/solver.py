@@ -316,7 +316,8 @@ class XpbdFoam:
         if len(blocks):
             verts, tris = self._members(blocks)
             ov = _overlaps(box, s.spacing)
-            pairs = np.array([(a, b) for a in blocks for b in blocks if a < b and ov[a, b]], dtype=np.int64)
+            r, c = np.nonzero(np.triu(ov[np.ix_(blocks, blocks)], 1))  # row-major: a < b, ascending
+            pairs = np.stack([blocks[r], blocks[c]], axis=1).astype(np.int64)
             force = np.zeros(3)
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
                      self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dx,
@@ -326,8 +327,10 @@ class XpbdFoam:
                      n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
                      len(self.polygons), s.spacing, self._work, force)
             self._force = force
-            self._check(verts)
-            self._sleep(blocks, start, end)
+            extremes = np.zeros((len(blocks), 5))
+            _block_extremes(self._x, self._v, self.rest, mesh.vertex_ptr, blocks, extremes)
+            self._check(blocks, extremes)
+            self._sleep(blocks, end, extremes)
         else:
             self._force = np.zeros(3)
         return (n_move + n_settle) * s.dt
@@ -342,35 +345,63 @@ class XpbdFoam:
             self._ranges[key] = (verts.astype(np.int64), tris.astype(np.int64))
         return self._ranges[key]
 
-    def _sleep(self, blocks: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
-        """Blocks away from the robot and back at rest go exactly to rest and sleep."""
+    def _sleep(self, blocks: np.ndarray, end: np.ndarray, extremes: np.ndarray) -> None:
+        """Blocks away from the robot and back at rest go exactly to rest and sleep
+        (``extremes``: ``_block_extremes`` of ``blocks``)."""
         s, mesh = self.settings, self.mesh
         box = self._boxes()
         lo, hi = self._swept_box(end, end)
-        for b in blocks:
+        far = np.any(box[blocks, :2] > hi, axis=1) | np.any(box[blocks, 2:] < lo, axis=1)
+        still = far & (extremes[:, 2] < s.rest_tolerance) & (extremes[:, 3] * s.dt < s.rest_tolerance)
+        self._awake[blocks] = ~still
+        for b in blocks[still]:
             sl = slice(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1])
-            far = np.any(box[b, :2] > hi) or np.any(box[b, 2:] < lo)
-            disp = float(np.abs(self._x[sl] - self.rest[sl]).max())
-            speed = float(np.abs(self._v[sl]).max()) * s.dt
             pinned = self._w[sl] == 0.0
-            if far and disp < s.rest_tolerance and speed < s.rest_tolerance:
-                keep = self._x[sl][pinned]
-                self._x[sl] = self.rest[sl]
-                self._x[sl][pinned] = keep
-                self._v[sl] = 0.0
-                self._awake[b] = False
-            else:
-                self._awake[b] = True
+            keep = self._x[sl][pinned]
+            self._x[sl] = self.rest[sl]
+            self._x[sl][pinned] = keep
+            self._v[sl] = 0.0
 
-    def _check(self, verts: np.ndarray) -> None:
-        x = self._x[verts]
-        if not np.all(np.isfinite(x)):
+    def _check(self, blocks: np.ndarray, extremes: np.ndarray) -> None:
+        if np.any(extremes[:, 4] > 0.0):
             raise BackendError("xpbd: the simulation exploded (vertex positions are not finite)")
-        disp = np.linalg.norm(x - self.rest[verts], axis=1)
-        worst = int(np.argmax(disp))
-        if disp[worst] > self.settings.max_displacement:
-            raise BackendError(f"xpbd: a vertex of block {int(self.block[verts[worst]])} is {disp[worst]:.1f} mm "
+        k = int(np.argmax(extremes[:, 0]))
+        if extremes[k, 0] > self.settings.max_displacement:
+            raise BackendError(f"xpbd: a vertex of block {int(blocks[k])} is {extremes[k, 0]:.1f} mm "
                                f"from rest (max_displacement {self.settings.max_displacement:.0f} mm)")
+
+    def health(self) -> Health:
+        """The state's soundness over the blocks awake after the last move (a sleeping
+        block is exactly at rest), for guards; one compiled pass."""
+        mesh = self.mesh
+        blocks = np.flatnonzero(self._awake).astype(np.int64)
+        robot = self.robot_polygon()
+        ints = np.full(2, -1, dtype=np.int64)
+        values = np.zeros(2)
+        inverted = np.zeros(len(self.polygons), dtype=np.int64)
+        finite = _health(self._x, self.rest, self.triangles, mesh.vertex_ptr, mesh.tri_ptr, blocks, robot, ints,
+                         values, inverted)
+        return Health(finite=bool(finite), worst=int(ints[0]), displacement=float(values[0]), deepest=int(ints[1]),
+                      depth=float(values[1]), inverted=inverted)
+
+
+@dataclass(frozen=True)
+class Health:
+    """``XpbdFoam.health()``: the soundness of the blocks awake after the last move.
+
+    ``finite``: every vertex position is finite. ``worst``: the awake vertex furthest
+    from rest (-1: none awake), ``displacement`` its distance, mm. ``deepest``: the
+    awake vertex deepest inside the robot polygon (-1: none inside), ``depth`` its
+    distance to the robot's outline, mm. ``inverted``: ``(b,)`` per block the number
+    of triangles with signed area <= 0 (0 for a sleeping block).
+    """
+
+    finite: bool
+    worst: int
+    displacement: float
+    deepest: int
+    depth: float
+    inverted: np.ndarray
 
 
 def mesh_outlines(mesh, x: np.ndarray) -> list[np.ndarray]:
@@ -468,3 +499,58 @@ def _update_boxes(x, loop_ptr, loop_idx, blocks, box):
             lox, loy = min(lox, x[i, 0]), min(loy, x[i, 1])
             hix, hiy = max(hix, x[i, 0]), max(hiy, x[i, 1])
         box[b, 0], box[b, 1], box[b, 2], box[b, 3] = lox, loy, hix, hiy
+
+
+@numba.njit(cache=True)
+def _block_extremes(x, v, rest, vertex_ptr, blocks, out):
+    """Per block of ``blocks`` into ``out (len(blocks), 5)``: the largest distance from
+    rest (mm), the vertex with it, the largest coordinate offset from rest (mm), the
+    largest velocity coordinate (mm/s), and 1 if a position is not finite."""
+    for m in range(blocks.shape[0]):
+        b = blocks[m]
+        worst, at, off, speed, bad = -1.0, -1, 0.0, 0.0, 0.0
+        for i in range(vertex_ptr[b], vertex_ptr[b + 1]):
+            dx, dy = x[i, 0] - rest[i, 0], x[i, 1] - rest[i, 1]
+            if not (math.isfinite(dx) and math.isfinite(dy)):
+                bad = 1.0
+                continue
+            d = math.sqrt(dx * dx + dy * dy)
+            if d > worst:
+                worst, at = d, i
+            off = max(off, abs(dx), abs(dy))
+            speed = max(speed, abs(v[i, 0]), abs(v[i, 1]))
+        out[m, 0], out[m, 1], out[m, 2], out[m, 3], out[m, 4] = worst, at, off, speed, bad
+
+
+@numba.njit(cache=True)
+def _health(x, rest, tri, vertex_ptr, tri_ptr, blocks, robot, ints, values, inverted):
+    """``XpbdFoam.health``'s pass: ``ints = [worst, deepest]``, ``values = [displacement,
+    depth]``, ``inverted[b]`` counts; returns whether every position is finite."""
+    finite = True
+    for i in range(x.shape[0]):
+        if not (math.isfinite(x[i, 0]) and math.isfinite(x[i, 1])):
+            finite = False
+    lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+    for e in range(robot.shape[0]):
+        lox, loy = min(lox, robot[e, 0]), min(loy, robot[e, 1])
+        hix, hiy = max(hix, robot[e, 0]), max(hiy, robot[e, 1])
+    values[0], values[1] = 0.0, 0.0
+    for m in range(blocks.shape[0]):
+        b = blocks[m]
+        for i in range(vertex_ptr[b], vertex_ptr[b + 1]):
+            px, py = x[i, 0], x[i, 1]
+            d = math.sqrt((px - rest[i, 0]) ** 2 + (py - rest[i, 1]) ** 2)
+            if ints[0] < 0 or d > values[0]:
+                ints[0], values[0] = i, d
+            if lox <= px <= hix and loy <= py <= hiy and contact.in_polygon(px, py, robot):
+                depth = contact.nearest_on_polygon(px, py, robot)[2]
+                if ints[1] < 0 or depth > values[1]:
+                    ints[1], values[1] = i, depth
+        n = 0
+        for t in range(tri_ptr[b], tri_ptr[b + 1]):
+            i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+            area = ((x[i1, 0] - x[i0, 0]) * (x[i2, 1] - x[i0, 1]) - (x[i1, 1] - x[i0, 1]) * (x[i2, 0] - x[i0, 0]))
+            if not area > 0.0:
+                n += 1
+        inverted[b] = n
+    return finite
