@@ -254,17 +254,22 @@ def test_gap_recovers(gap_run):
     assert left < 1.0
 
 
-def test_self_contact_keeps_the_surface_from_folding_into_its_block(gap_run):
-    """Without self-contact the gap drag folds boundary vertices up to 3.6 mm into their
-    own block (8 of 44 moves); with it, less deep and fewer. Not to zero: a vertex can
-    cross a skin triangle crushed thin in one iteration and is then not tested (2.7 mm,
-    5 of 44 moves, measured)."""
+def test_the_gap_drag_does_not_fold_the_surface_into_its_block(gap_run):
+    """With the bonded glue and the untangling run to convergence no boundary vertex ends
+    inside its own block in the gap drag (measured 0.0 mm; 2.7 mm with the old glue of
+    a third of the bonded stiffness, 21 mm with two untangling passes, see below)."""
     rows, _ = gap_run
-    off, _ = drag_through_gap(XpbdSettings(self_contact=False))
-    on_depth, off_depth = max(r["self_overlap"] for r in rows), max(r["self_overlap"] for r in off)
-    assert off_depth > 1.0  # the fold is real without it
-    assert on_depth < 0.8 * off_depth
-    assert sum(r["self_overlap"] > 0 for r in rows) < sum(r["self_overlap"] > 0 for r in off)
+    assert max(r["self_overlap"] for r in rows) < 0.5
+
+
+def test_untangling_until_nothing_is_left_keeps_the_gap_drag_sound(gap_run):
+    """The same drag with a fixed two untangling passes (``max_untangle = untangle``)
+    leaves triangles inverted and the foam folded (measured: 3 moves, 28 mm left); run
+    until the floor and the contacts find nothing more (default), none."""
+    rows, left = gap_run
+    fixed, fixed_left = drag_through_gap(XpbdSettings(max_untangle=2))
+    assert min(r["min_area"] for r in rows) > 0.0 and left < 1.0
+    assert min(r["min_area"] for r in fixed) <= 0.0 or fixed_left > 5.0
 
 
 def run_self_contact(engine: XpbdFoam, x: np.ndarray, work: int = 100) -> int:
@@ -364,11 +369,10 @@ def random_gap_walk(seed: int, settings: XpbdSettings) -> float:
     return residual(engine)
 
 
-def test_self_contact_undoes_the_fold_a_random_walk_left():
-    """Of 120 such walks (seeds 1000-1119) one stayed folded without self-contact (seed
-    1091: 53 mm left, the outline crossing itself) and none with it."""
+def test_a_random_walk_that_folded_with_the_old_glue_recovers():
+    """Seed 1091 of the random gap walks stayed folded (53 mm) with the old glue and no
+    self-contact; it recovers now."""
     assert random_gap_walk(1091, XpbdSettings()) < 1.0
-    assert random_gap_walk(1091, XpbdSettings(self_contact=False)) > 10.0
 
 
 def test_squeezed_neighbours_touch_without_interpenetrating():
@@ -520,10 +524,11 @@ def test_energy_does_not_grow_while_the_robot_holds_still():
     energies = np.array(energies)
     assert energies[0] > 0.1  # J: a 30 mm push stores real energy
     # 2,000 substeps held still: the energy falls to its constrained minimum and stays
-    # there (Gauss-Seidel wobble below 1e-5 of it), no drift, still falling at the end.
+    # there, no drift. Triangles at the densification floor (30 mm deep) make the
+    # Gauss-Seidel settle into a cycle of three substeps, 2e-5 of the energy (measured).
     assert energies[1:].max() <= energies[0]
-    assert np.ptp(energies[5:]) < 1e-5 * energies[0]
-    assert np.all(np.diff(energies[-10:]) <= 0.0)
+    assert np.ptp(energies[5:]) < 5e-5 * energies[0]
+    assert energies[-10:].mean() <= energies[5:15].mean() + 1e-6 * energies[0]
     engine.move(np.array([15.0, 20.0]), 0.0, 1)
     engine.settle(200)
     assert engine.energy() < 1e-3 * energies[-1]
@@ -596,3 +601,61 @@ def test_health_reports_the_planted_faults_of_awake_blocks_only():
     engine._awake[:] = False
     h = engine.health()
     assert h.worst == -1 and h.deepest == -1 and h.inverted.tolist() == [0] and not h.finite
+
+
+
+def rigidly_moved_energy(shift: np.ndarray, turn: float) -> tuple[float, XpbdFoam]:
+    """A glued 80 x 80 mm block, every vertex moved rigidly (turned by ``turn`` rad about
+    the centroid, then shifted by ``shift`` mm): its energy, J (the triangles store none)."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    centre = engine.rest.mean(axis=0)
+    c, s_ = np.cos(turn), np.sin(turn)
+    p = engine.rest - centre
+    engine._x = centre + shift + p @ np.array([[c, s_], [-s_, c]])
+    return engine.energy(), engine
+
+
+@pytest.mark.parametrize("shift", [0.5, 2.0, 5.0])
+def test_a_rigid_shift_of_a_glued_block_costs_the_base_shear_of_its_footprint(shift):
+    """Closed form of the glue (``solver.base_shear_stiffness``): a rigid shift ``d`` of a
+    block bonded over its footprint ``A`` stores ``k A d^2 / 2``, ``k = 3 mu / H``."""
+    energy, _ = rigidly_moved_energy(np.array([shift, 0.0]), 0.0)
+    mu = E_PA / (2 * 1.3) * 1e-3  # kg / (mm s^2)
+    assert energy == pytest.approx(0.5 * (3 * mu / HEIGHT) * 6400.0 * shift**2 * 1e-6, rel=1e-9)
+
+
+def test_a_rigid_turn_of_a_glued_block_costs_the_base_shear_of_its_polar_moment():
+    """A turn ``theta`` about the centroid stores ``k J theta^2 / 2`` (small angle), ``J =
+    A (a^2 + b^2) / 12`` of the 80 x 80 mm footprint; the vertices' lumped areas carry
+    the polar moment to within 10 %."""
+    theta = 0.01
+    energy, _ = rigidly_moved_energy(np.zeros(2), theta)
+    mu = E_PA / (2 * 1.3) * 1e-3
+    polar = 6400.0 * (80.0**2 + 80.0**2) / 12.0
+    assert energy == pytest.approx(0.5 * (3 * mu / HEIGHT) * polar * theta**2 * 1e-6, rel=0.10)
+
+
+def decay_length(nu: float, height: float) -> float:
+    """A glued 40 x 300 mm strip pushed 2 mm at its end by a frictionless plate, settled:
+    the length over which the displacement along it falls by e, fitted over 20..140 mm
+    from the plate, mm."""
+    strip = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 300.0], [0.0, 300.0]])
+    plate = np.array([[-100.0, -30.0], [140.0, -30.0], [140.0, 0.0], [-100.0, 0.0]])
+    material = FoamMaterial(poisson_ratio=nu, friction=0.0, table_friction=0.0)
+    engine = XpbdFoam([strip], material, plate, XpbdSettings(height=height))
+    engine.reset(np.zeros(3))
+    engine.move(np.array([0.0, 2.0]), 0.0, 1)
+    engine.settle(400)
+    y, u = engine.rest[:, 1], (engine.positions() - engine.rest)[:, 1]
+    fit = (y >= 20.0) & (y <= 140.0)
+    return -1.0 / np.polyfit(y[fit], np.log(np.maximum(u[fit], 1e-12)), 1)[0]
+
+
+@pytest.mark.parametrize("nu, height", [(0.0, 50.0), (0.3, 50.0), (0.45, 50.0), (0.3, 30.0)])
+def test_a_push_into_a_glued_strip_decays_over_the_base_shear_length(nu, height):
+    """Closed form of the bonded block: a slender strip (uniaxial stress, modulus E) on a
+    foundation ``k = 3 mu / H`` carries a push at its end as ``exp(-y / l)`` (``E H u'' =
+    k u``), ``l = sqrt(E H / k) = H sqrt(2 (1 + nu) / 3)``: 41, 47, 49 mm at H = 50 mm
+    (measured within 1 %). Tolerance 5 %."""
+    expected = height * np.sqrt(2.0 * (1.0 + nu) / 3.0)
+    assert decay_length(nu, height) == pytest.approx(expected, rel=0.05)

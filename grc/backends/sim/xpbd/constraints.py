@@ -26,6 +26,10 @@ import math
 import numba
 import numpy as np
 
+# A triangle this far below the floor (in det F: 1e-4 of a 50 mm^2 triangle's area is
+# 0.005 mm^2) is not yet untangled; closer is round-off of the last projection.
+FLOOR_TOL = 1e-4
+
 
 def rest_shapes(rest: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inverse rest edge matrices ``(t, 2, 2)`` and rest areas ``(t,)`` (mm^2).
@@ -159,17 +163,22 @@ def project_floor(x, w, tri, dminv, active, j_min):
     The caller passes ``w`` with the vertices the robot holds zeroed, so a triangle
     wrapped round a robot corner is opened by moving its free vertices, not by pushing
     the held ones back into the robot (which the contact pass would undo, leaving the
-    triangle inverted).
+    triangle inverted). Returns how many triangles were found more than ``FLOOR_TOL``
+    below the floor (the solver's untangling passes run until none is).
     """
+    unresolved = 0
     for k in range(active.shape[0]):
         t = active[k]
         f00, f01, f10, f11 = _deformation(x, tri, dminv, t)
         j = f00 * f11 - f01 * f10
         if j < j_min:
+            if j < j_min - FLOOR_TOL:
+                unresolved += 1
             a, b, c, d = dminv[t, 0, 0], dminv[t, 0, 1], dminv[t, 1, 0], dminv[t, 1, 1]
             g1x, g1y = f11 * a - f10 * b, -f01 * a + f00 * b
             g2x, g2y = f11 * c - f10 * d, -f01 * c + f00 * d
             _apply(x, w, tri[t, 0], tri[t, 1], tri[t, 2], g1x, g1y, g2x, g2y, j - j_min, 0.0, 0.0)
+    return unresolved
 
 
 @numba.njit(cache=True)

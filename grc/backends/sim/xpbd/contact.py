@@ -133,7 +133,8 @@ def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, for
     ``pose``), with Coulomb friction ``friction[i]`` against the robot's motion since
     ``pose_prev``; sets ``held[i] = True`` for each vertex moved. Adds ``mass *
     correction`` to ``force[0:2]`` (kg mm; the caller divides by ``h^2``) and its moment
-    about the robot's origin to ``force[2]``."""
+    about the robot's origin to ``force[2]``. Returns how many were deeper than ``SKIN``."""
+    unresolved = 0
     lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
     for e in range(robot.shape[0]):
         lox, loy = min(lox, robot[e, 0]), min(loy, robot[e, 1])
@@ -149,6 +150,8 @@ def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, for
         if not in_polygon(px, py, robot):
             continue
         qx, qy, dn, e = nearest_on_polygon(px, py, robot)
+        if dn > SKIN:
+            unresolved += 1
         ex, ey = robot[(e + 1) % k, 0] - robot[e, 0], robot[(e + 1) % k, 1] - robot[e, 1]
         le = math.sqrt(ex * ex + ey * ey)
         nx, ny = ey / le, -ex / le
@@ -172,6 +175,7 @@ def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, for
         x[i, 0], x[i, 1] = px, py
         _shift(x, mass, i, dx, dy, qx, qy, pose, force)
         held[i] = True
+    return unresolved
 
 
 @numba.njit(cache=True)
@@ -179,7 +183,9 @@ def robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, depth, p
     """Convex robot ``corners (c, 2)`` (world) push the nearest boundary edge of any
     active block (``blocks``) they are inside, when within ``depth`` of it (and mark
     the edge's vertices ``held``). ``box``
-    ``(b, 4)``: each block's current ``lo_x, lo_y, hi_x, hi_y``."""
+    ``(b, 4)``: each block's current ``lo_x, lo_y, hi_x, hi_y``. Returns how many
+    corners were deeper than ``SKIN``."""
+    unresolved = 0
     for c in range(corners.shape[0]):
         px, py = corners[c, 0], corners[c, 1]
         for m in range(blocks.shape[0]):
@@ -210,6 +216,9 @@ def robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, depth, p
             _shift(x, mass, ib, w[ib] * t * g * nx, w[ib] * t * g * ny, px, py, pose, force)
             held[ia] = True
             held[ib] = True
+            if s < -SKIN:
+                unresolved += 1
+    return unresolved
 
 
 @numba.njit(cache=True)
@@ -243,7 +252,9 @@ def _separate(x, w, i, ia, ib, t, s, nx, ny):
 @numba.njit(cache=True)
 def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
     """Block-vs-block contact for each ``pairs (p, 2)`` of blocks: boundary vertices of
-    either inside the other's outline are pushed out through the nearest edge."""
+    either inside the other's outline are pushed out through the nearest edge. Returns
+    how many were deeper than ``SKIN``."""
+    unresolved = 0
     for p in range(pairs.shape[0]):
         for side in range(2):
             a, b = pairs[p, side], pairs[p, 1 - side]
@@ -266,8 +277,9 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
                 s = nx * (px - x[ia, 0] - t * ex) + ny * (py - x[ia, 1] - t * ey)
                 if s >= 0.0:
                     continue
-                if not _separate(x, w, i, ia, ib, t, s, nx, ny):
-                    continue
+                if _separate(x, w, i, ia, ib, t, s, nx, ny) and s < -SKIN:
+                    unresolved += 1
+    return unresolved
 
 
 @numba.njit(cache=True)
@@ -278,7 +290,8 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
     ``a -> b`` to ``SKIN`` outside it. The triangles are binned per block in a grid of
     ``cell`` mm (by their boxes), so each vertex tests only its cell's few. ``work``:
     a scratch ``int64`` array (``self_contact_work``), so the solver's hot loop does not
-    allocate. Returns the number of corrections."""
+    allocate. Returns the number of corrections of vertices deeper than ``SKIN``
+    (one put ``SKIN`` outside and nudged back in by round-off is not counted)."""
     fixed = 0
     n_max = (work.shape[0] - 2 * (MAX_CELLS + 1)) // 20
     count = work[:MAX_CELLS + 1]
@@ -356,7 +369,8 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
                 if not _separate(x, w, i, ia, ib, t, s, nx, ny):
                     continue
                 px, py = x[i, 0], x[i, 1]
-                fixed += 1
+                if s < -2.0 * SKIN:
+                    fixed += 1
     return fixed
 
 

@@ -22,6 +22,36 @@ from grc.core.errors import BackendError
 G_MM = 9810.0  # gravity, mm / s^2
 
 
+def base_shear_stiffness(mu, height: float):
+    """The glue's foundation stiffness per unit footprint, ``3 mu / H`` (kg / (mm^2 s^2)
+    for ``mu`` in kg / (mm s^2) and ``H`` in mm): the base shear a block bonded to the
+    table over its whole footprint puts up against the mean in-plane displacement of a
+    column of foam.
+
+    Derivation (the thin-layer limit). The 2-D mesh carries each column's mean
+    displacement ``u_bar`` over the height ``0 <= z <= H``. The column is bonded at
+    ``z = 0`` (``u = 0``) and free at the top (``du/dz = 0``); the in-plane force that
+    moves it is carried by the foam's in-plane stresses, spread over the height, so
+    ``mu d2u/dz2`` is uniform in ``z`` and the profile is the parabola
+    ``u(z) = U (2 z / H - z^2 / H^2)``, whose mean is ``u_bar = 2 U / 3``. The shear at the
+    base is ``tau = mu du/dz (0) = 2 mu U / H = 3 mu u_bar / H``. So the base holds each
+    mm^2 of footprint with ``k = 3 mu / H``; a rigid shift of a whole block (every column
+    alike) is held by ``k`` times its footprint, a turn by ``k`` times its polar moment.
+    The parabola is the least shear energy any profile with a still base and a free top
+    has for a given mean, so ``3 mu / H`` is the softest a bonded block can be; where the
+    robot's vertical face moves the column evenly over its height the base layer is
+    sheared harder (stiffer), which this leaves out. A push into the end of a slender
+    glued strip decays as ``exp(-y / l)``, ``l = sqrt(E H / k) = H sqrt(2 (1 + nu) / 3)``,
+    47 mm for ``H = 50`` mm and ``nu = 0.3`` (tested): blocks of 60-100 mm, as on the
+    paper's map, are about two decay lengths across, so their far side still moves a
+    fifth to a tenth of the dent.
+
+    >>> round(float(base_shear_stiffness(11.538462, 50.0)), 6)
+    0.692308
+    """
+    return 3.0 * mu / height
+
+
 @dataclass(frozen=True)
 class FoamMaterial:
     """One block's foam.
@@ -30,8 +60,9 @@ class FoamMaterial:
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
     Coulomb coefficient foam-table, on the real weight (``density``; package
-    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
-    not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
+    docstring). ``glue``: the glue's foundation stiffness as a multiple of the bonded
+    base's ``3 mu / height`` per mm^2 of footprint (``base_shear_stiffness``; 1: bonded
+    over the whole footprint, 0: not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
     force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
     """
 
@@ -52,7 +83,8 @@ class XpbdSettings:
     ``max_travel``: largest robot travel per substep (any point of the robot), mm.
     ``iterations``: solver iterations per substep. ``untangle``: extra passes of only
     the det floor and contact after them (opens triangles wrapped round robot
-    corners). ``settle_steps``: substeps with the
+    corners); ``max_untangle``: up to this many while a pass still found a triangle
+    below the floor or a vertex deeper than ``SKIN`` in a contact. ``settle_steps``: substeps with the
     robot still after each move. ``kh``: mass scaling (see package docstring): a wave
     crosses ``kh`` of an element per substep. ``j_min``: the floor on ``det F``.
     ``corner_depth``: how deep a robot corner may be inside a block and still push its
@@ -71,9 +103,10 @@ class XpbdSettings:
     max_travel: float = 1.0
     iterations: int = 3
     untangle: int = 2
+    max_untangle: int = 8
     settle_steps: int = 5
     kh: float = 0.35
-    j_min: float = 0.25
+    j_min: float = 0.4
     corner_depth: float = 6.0
     active_margin: float = 5.0
     rest_tolerance: float = 0.05
@@ -174,7 +207,7 @@ class XpbdFoam:
         self._w0 = 1.0 / mass
         self._w = self._w0.copy()
         vb = per_block[mesh.block]
-        k_glue = vb[:, 7] * vb[:, 0] / s.height  # foundation stiffness per mm^2
+        k_glue = vb[:, 7] * base_shear_stiffness(vb[:, 0], s.height)  # per mm^2 of footprint
         self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
         self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
         self._friction = vb[:, 5].copy()
@@ -324,7 +357,8 @@ class XpbdFoam:
                      self._damping, verts, tris, blocks,
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
-                     n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
+                     n_move, n_settle, s.dt, s.iterations, s.untangle, max(s.untangle, s.max_untangle), s.j_min,
+                     s.corner_depth,
                      len(self.polygons), s.spacing, self._work, force)
             self._force = force
             extremes = np.zeros((len(blocks), 5))
@@ -424,7 +458,8 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 @numba.njit(cache=True)
 def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
              verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
-             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, cell, work, force_out):
+             n_move, n_settle, h, iterations, untangle, max_untangle, j_min, corner_depth, n_blocks, cell, work,
+             force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
     ``(x, y, theta)``, then ``n_settle`` with it still, over the active ``verts``,
     ``tris``, ``blocks``. Leaves the last substep's contact sum (kg mm) in ``force_out``."""
@@ -460,23 +495,29 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
         force = np.zeros(3)
         for k in range(verts.shape[0]):
             held[verts[k]] = False
-        for it in range(iterations + untangle):
+        it = 0
+        while True:
             if it < iterations:
                 cons.project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, tris, inv_h2)
                 cons.project_tethers(x, w, rest, tether_alpha, lam_t, verts, inv_h2)
             for k in range(verts.shape[0]):
                 i = verts[k]
                 w_free[i] = 0.0 if held[i] else w[i]
-            cons.project_floor(x, w_free, tri, dminv, tris, j_min)
+            unresolved = cons.project_floor(x, w_free, tri, dminv, tris, j_min)
             if it == iterations + untangle - 1:
                 contact.table_friction(x, xp, w, verts, table_dx)
             _update_boxes(x, loop_ptr, loop_idx, blocks, box)
-            contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
+            unresolved += contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
             if self_contact:
-                contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
-            contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth, pose, force,
-                                  held)
-            contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
+                unresolved += contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
+            unresolved += contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth,
+                                                pose, force, held)
+            unresolved += contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
+            it += 1
+            # Untangling goes on while the floor or a contact still had to move something
+            # (each pass may push a vertex into another constraint), up to max_untangle.
+            if it >= iterations + untangle and (unresolved == 0 or it >= iterations + max_untangle):
+                break
         for k in range(verts.shape[0]):
             i = verts[k]
             v[i, 0], v[i, 1] = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
