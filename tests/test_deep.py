@@ -248,12 +248,10 @@ def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
 def test_camera_versus_the_foam_in_view_reaches_099():
     """The camera measures the foam it sees: per state its cost correlates >= 0.99 with
     the area lost inside the image (the blocks' outlines clipped to the map; measured
-    0.999). Against ``compressed_mm2``, which also counts foam outside the image, 0.977
-    (0.86 with the old glue of a third of the bonded base's stiffness): block L, whose
-    rest outline reaches the map's edge, is 75 mm wide, 1.6 decay lengths of the bonded
-    glue (``solver.base_shear_stiffness``), so its far side moves up to 9 mm past the
-    edge (18 mm with the old glue), where no camera pixel sees it. (Not a fold: the
-    outlines do not cross themselves on this path.)"""
+    0.999). Against ``compressed_mm2``, which also counts foam outside the image, only
+    0.86: the glue (``Material.glue`` = 1) lets block L, whose rest outline reaches the
+    map's edge, shift as a whole up to 18 mm past it, where no camera pixel sees it.
+    (Not a fold: the outlines do not cross themselves on this path.)"""
     scenario = load(QUICK)
     backend = SimBackend(scenario, model="xpbd")
     colour = np.array(scenario.camera.foam_bgr)
@@ -262,18 +260,17 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     lo, hi = np.zeros(2), np.array([scenario.real.width, scenario.real.height]) * 1e3
     in_view = lambda x: sum(signed_area(clip_to_box(x[loop], lo, hi)) for loop in engine.boundary_loops)
     reference, area0 = foam(backend.reset(3).image), in_view(engine.rest)
-    cam, seen, compressed, least_x = [], [], [], []
+    cam, seen, compressed = [], [], []
     for state in CORRELATION_PATH:
         backend.move_to(state)
         frame = backend.capture()
         cam.append(reference - foam(frame.image))
         seen.append(area0 - in_view(engine.positions()))
         compressed.append(frame.truth["compressed_mm2"])
-        least_x.append(engine.positions()[engine.boundary_loops[0], 0].min())
     assert max(seen) > 300  # it dented
     assert np.corrcoef(cam, seen)[0, 1] >= 0.99
-    assert np.corrcoef(cam, compressed)[0, 1] < 0.99  # the off-image foam, as the docstring says
-    assert min(least_x) < -5.0  # block L past the map's edge (x = 0) on the way
+    assert np.corrcoef(cam, compressed)[0, 1] < 0.95  # the off-image foam, as the docstring says
+    assert engine.positions()[engine.boundary_loops[0], 0].min() < -5.0  # block L past the map's edge (x = 0)
 
 
 @pytest.mark.parametrize("name", ["paper", "deep"])

@@ -35,6 +35,7 @@ HEIGHT = 50.0
 PUSH_BLOCK = np.array([[-40.0, -100.0], [40.0, -100.0], [40.0, -20.0], [-40.0, -20.0]])
 PUSH_START = np.array([15.0, 0.0, 0.0])
 PENETRATION_TOL = 0.01  # mm: vertices are put 1e-3 mm outside the robot
+BONDED = 3.0  # glue: a block bonded over its footprint, k = 3 mu / H (solver.base_shear_stiffness)
 FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -254,22 +255,17 @@ def test_gap_recovers(gap_run):
     assert left < 1.0
 
 
-def test_the_gap_drag_does_not_fold_the_surface_into_its_block(gap_run):
-    """With the bonded glue and the untangling run to convergence no boundary vertex ends
-    inside its own block in the gap drag (measured 0.0 mm; 2.7 mm with the old glue of
-    a third of the bonded stiffness, 21 mm with two untangling passes, see below)."""
+def test_self_contact_keeps_the_surface_from_folding_into_its_block(gap_run):
+    """Without self-contact the gap drag folds boundary vertices up to 3.6 mm into their
+    own block (8 of 44 moves); with it, less deep and fewer. Not to zero: a vertex can
+    cross a skin triangle crushed thin in one iteration and is then not tested (2.7 mm,
+    5 of 44 moves, measured)."""
     rows, _ = gap_run
-    assert max(r["self_overlap"] for r in rows) < 0.5
-
-
-def test_untangling_until_nothing_is_left_keeps_the_gap_drag_sound(gap_run):
-    """The same drag with a fixed two untangling passes (``max_untangle = untangle``)
-    leaves triangles inverted and the foam folded (measured: 3 moves, 28 mm left); run
-    until the floor and the contacts find nothing more (default), none."""
-    rows, left = gap_run
-    fixed, fixed_left = drag_through_gap(XpbdSettings(max_untangle=2))
-    assert min(r["min_area"] for r in rows) > 0.0 and left < 1.0
-    assert min(r["min_area"] for r in fixed) <= 0.0 or fixed_left > 5.0
+    off, _ = drag_through_gap(XpbdSettings(self_contact=False))
+    on_depth, off_depth = max(r["self_overlap"] for r in rows), max(r["self_overlap"] for r in off)
+    assert off_depth > 1.0  # the fold is real without it
+    assert on_depth < 0.8 * off_depth
+    assert sum(r["self_overlap"] > 0 for r in rows) < sum(r["self_overlap"] > 0 for r in off)
 
 
 def run_self_contact(engine: XpbdFoam, x: np.ndarray, work: int = 100) -> int:
@@ -369,10 +365,11 @@ def random_gap_walk(seed: int, settings: XpbdSettings) -> float:
     return residual(engine)
 
 
-def test_a_random_walk_that_folded_with_the_old_glue_recovers():
-    """Seed 1091 of the random gap walks stayed folded (53 mm) with the old glue and no
-    self-contact; it recovers now."""
+def test_self_contact_undoes_the_fold_a_random_walk_left():
+    """Of 120 such walks (seeds 1000-1119) one stayed folded without self-contact (seed
+    1091: 53 mm left, the outline crossing itself) and none with it."""
     assert random_gap_walk(1091, XpbdSettings()) < 1.0
+    assert random_gap_walk(1091, XpbdSettings(self_contact=False)) > 10.0
 
 
 def test_squeezed_neighbours_touch_without_interpenetrating():
@@ -524,11 +521,10 @@ def test_energy_does_not_grow_while_the_robot_holds_still():
     energies = np.array(energies)
     assert energies[0] > 0.1  # J: a 30 mm push stores real energy
     # 2,000 substeps held still: the energy falls to its constrained minimum and stays
-    # there, no drift. Triangles at the densification floor (30 mm deep) make the
-    # Gauss-Seidel settle into a cycle of three substeps, 2e-5 of the energy (measured).
+    # there (Gauss-Seidel wobble below 1e-5 of it), no drift, still falling at the end.
     assert energies[1:].max() <= energies[0]
-    assert np.ptp(energies[5:]) < 5e-5 * energies[0]
-    assert energies[-10:].mean() <= energies[5:15].mean() + 1e-6 * energies[0]
+    assert np.ptp(energies[5:]) < 1e-5 * energies[0]
+    assert np.all(np.diff(energies[-10:]) <= 0.0)
     engine.move(np.array([15.0, 20.0]), 0.0, 1)
     engine.settle(200)
     assert engine.energy() < 1e-3 * energies[-1]
@@ -572,6 +568,8 @@ def test_bad_input_is_a_backend_error():
         XpbdFoam([PUSH_BLOCK, PUSH_BLOCK + 200], [FoamMaterial()], ROBOT)
     with pytest.raises(BackendError):
         XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT, XpbdSettings(j_min=0.0))
+    with pytest.raises(BackendError):
+        XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT, XpbdSettings(max_untangle=-1))
     engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
     with pytest.raises(BackendError):
         engine.reset(np.array([0.0, 0.0]))
@@ -603,11 +601,32 @@ def test_health_reports_the_planted_faults_of_awake_blocks_only():
     assert h.worst == -1 and h.deepest == -1 and h.inverted.tolist() == [0] and not h.finite
 
 
+def test_the_bonded_glue_folds_the_gap_drag_unless_untangling_runs_to_the_end():
+    """With the bonded glue (``glue = 3``) two untangling passes leave the 10 mm gap drag
+    folded (measured 28-34 mm left, inverted triangles); passes until the floor and the
+    contacts find nothing (``max_untangle = 8``) leave it sound and recovered (0 mm)."""
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+
+    def drag(settings: XpbdSettings) -> tuple[float, float]:
+        engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(glue=BONDED), ROBOT, settings)
+        engine.reset(np.array([15.0, -70.0, 0.0]))
+        smallest = np.inf
+        for y in np.arange(-65.0, 155.0, 5.0):
+            engine.move(np.array([15.0, y]), 0.0, 1)
+            smallest = min(smallest, float(engine.signed_areas().min()))
+        engine.settle(400)
+        return smallest, residual(engine)
+
+    fixed_area, fixed_left = drag(XpbdSettings())
+    full_area, full_left = drag(XpbdSettings(max_untangle=8))
+    assert fixed_area <= 0.0 or fixed_left > 5.0
+    assert full_area > 0.0 and full_left < 1.0
+
 
 def rigidly_moved_energy(shift: np.ndarray, turn: float) -> tuple[float, XpbdFoam]:
-    """A glued 80 x 80 mm block, every vertex moved rigidly (turned by ``turn`` rad about
+    """A bonded 80 x 80 mm block (``glue = 3``), every vertex moved rigidly (turned by ``turn`` rad about
     the centroid, then shifted by ``shift`` mm): its energy, J (the triangles store none)."""
-    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(glue=BONDED), ROBOT)
     centre = engine.rest.mean(axis=0)
     c, s_ = np.cos(turn), np.sin(turn)
     p = engine.rest - centre
@@ -641,7 +660,7 @@ def decay_length(nu: float, height: float) -> float:
     from the plate, mm."""
     strip = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 300.0], [0.0, 300.0]])
     plate = np.array([[-100.0, -30.0], [140.0, -30.0], [140.0, 0.0], [-100.0, 0.0]])
-    material = FoamMaterial(poisson_ratio=nu, friction=0.0, table_friction=0.0)
+    material = FoamMaterial(poisson_ratio=nu, friction=0.0, table_friction=0.0, glue=BONDED)
     engine = XpbdFoam([strip], material, plate, XpbdSettings(height=height))
     engine.reset(np.zeros(3))
     engine.move(np.array([0.0, 2.0]), 0.0, 1)

@@ -24,7 +24,7 @@ The model
   ``det F - 1`` with compliance ``1 / (lam V)``; ``mu = E / (2 (1 + nu))``, ``lam = E nu /
   (1 - nu^2)`` (plane stress: the block's top is free, so its in-plane modulus under
   uniaxial stress is exactly ``E``), ``V`` = rest area x block height (50 mm). A hard
-  floor ``det F >= j_min`` (0.4) models densification and prevents inversion; it moves only
+  floor ``det F >= 0.25`` models densification and prevents inversion; it moves only
   vertices the robot does not hold, so a triangle wrapped round a robot corner opens
   instead of fighting the contact.
 - Mass scaling (``XpbdSettings.kh``): the foam is moved quasi-statically, so its
@@ -41,19 +41,38 @@ The model
   vertex inside one of its own block's skin triangles (the triangle on a boundary
   edge) is pushed back out through that edge (self-contact: the surface does not fold
   through itself).
-- The glue (``FoamMaterial.glue``): the real blocks are glued to an acrylic sheet over
-  their footprint, so they compress but do not slide, and spring back. Each vertex has
-  a zero-length tether to its rest position, a foundation of ``glue`` times the base
-  shear of a bonded block, ``k = 3 mu / H`` per mm^2 of footprint
-  (``solver.base_shear_stiffness``: a column bonded at its base and free at its top,
-  loaded through its height, shears as a parabola whose mean is held by ``3 mu / H``).
-  A rigid shift of a block is held by ``k`` times its footprint, a turn by ``k`` times
-  its polar moment (tested), and a push into a glued strip decays over ``H sqrt(2 (1 +
-  nu) / 3)``, 47 mm (tested): blocks two decay lengths across still move a little as a
-  whole. Until this round the tether was a third of that (``mu / H``) because the full
-  value folded the 10 mm gap drag; the fold came from the untangling passes stopping
-  before the floor and contacts were satisfied, and from the floor at ``det F = 0.25``
-  (see Motion and ``j_min``).
+- The glue (``FoamMaterial.glue``): the real blocks are glued to an acrylic sheet, so
+  they compress but do not shift, and spring back. Each vertex has a zero-length
+  tether to its rest position, a foundation of stiffness ``glue * mu / H`` per mm^2 of
+  footprint. Its scale: a layer of height ``H`` glued at its base and sheared with a
+  free top has a parabolic displacement profile whose mean is held by ``3 mu / H`` per
+  unit area (the thin-layer limit). That parabola is the least shear energy any
+  profile with a still base and a free top has for a given mean, so ``3 mu / H`` is
+  the *softest* foundation a base-glued block can have (a flatter profile, all the
+  shear near the base, is stiffer), not an upper bound. The default ``glue = 1`` is
+  softer than that: it adds 20-30 % to a full-width push at 10 mm and makes a dent
+  recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
+  (friction holds a dent where it is), but it lets a block shift as a whole (Limits).
+  With ``glue = 3`` (``2.5``) the 10 mm gap drag folds: triangles invert where the
+  robot's front corner drags the block's surface along its side, and 34 (21) mm stay
+  folded; 2 leaves one triangle inverted in passing, then recovers.
+  The bonded value ``glue = 3`` (``solver.base_shear_stiffness``: derivation, rigid
+  shift and turn energies and the 47 mm decay length of a push, all tested) was tried
+  as the default and not kept. What it moved: the gap drag stays sound once the
+  untangling passes run until the floor and contacts find nothing (``max_untangle`` 8,
+  tested; two passes fold it); the outer quarter of a block in the gap drag moves 55
+  mm at most, 12.6 mm on average (73 and 22 mm at ``glue = 1``); block L of the quick
+  scenario goes 9-10 mm past the map's edge (18), camera vs ``compressed_mm2`` 0.96 on
+  its planned path (0.78), 0.975 on the quick gap path (0.86); the paper path's
+  correlation 0.9986 (0.992), deep 0.9996 (0.9985); paper.yaml cost vs open loop 0.796
+  zero-step, 0.583 one-step. But random walks through the 10 mm gap (off centre,
+  turning) fold or fling a vertex: 6 of 12 at ``j_min`` 0.25 and 8 passes, 0 of 12
+  at ``j_min`` 0.4, and then 3 of 40 at 8 passes, and hypothesis found a mild walk
+  (3 mm off centre, 0.14 rad) that fails even at 16 passes and ``j_min`` 0.4; at
+  ``glue = 1`` 0 of 120 fail. The blocks held in place are crushed harder beside the
+  robot, at the floor, where the Gauss-Seidel contact and floor passes do not always
+  find a consistent state. So ``glue = 1`` stays until the contact solve is robust
+  there (a densification energy instead of the hard floor is the next thing to try).
 - Table friction (``FoamMaterial.table_friction``): Coulomb friction with the table at
   position level, static and kinetic, once per substep (in the last iteration, before
   the contacts): a vertex's slip over the substep is cut by ``mu N h^2 / m``, the
@@ -70,16 +89,8 @@ The model
   front rather than jumping round it, comes from contact inside every iteration with
   robot-foam friction and the glue.
 - Motion: per substep of ``h = 20 ms`` the robot moves at most 1 mm (any point, so
-  turning counts), 3 iterations, then untangling passes (floor and contact only): at
-  least 2, and more (up to ``max_untangle``, 8) while a pass still found a triangle
-  below the floor or a vertex deeper than ``SKIN`` in a contact; after each move 5
-  substeps with the robot still; velocity damping 0.1 per substep.
-- The densification floor ``det F >= j_min = 0.4``: with the bonded glue the blocks
-  no longer get out of the way as wholes, so the foam beside the robot in the 10 mm gap
-  is crushed harder; at 0.25 half of 12 random walks through the gap (off centre,
-  turning) folded or flung a vertex (aborted), at 0.4 none (measured; 0.4 is the
-  engine's robustness limit, not a measured property of the foam: real foam densifies
-  below about a fifth of its volume).
+  turning counts), 3 iterations plus 2 untangling passes (floor and contact only);
+  after each move 5 substeps with the robot still; velocity damping 0.1 per substep.
 - Only blocks near the robot's swept disc, not yet back at rest, or touching those
   are simulated; a block away from the robot within 0.05 mm of rest is put exactly at
   rest and sleeps.
@@ -87,14 +98,20 @@ The model
 Limits
 ------
 - Self-contact tests boundary vertices against the skin triangles only: a vertex that
-  crosses a skin triangle crushed thin within one iteration is not caught. With the
-  old glue the 10 mm gap drag left boundary vertices up to 2.7 mm inside their own
-  block; with the bonded glue and untangling to convergence, 0.0 mm. It costs 6-20 %
-  of the paper path's physics.
-- Bonded blocks still shift as wholes by a part of the dent (decay length 47 mm): in
-  the quick scenario block L (75 mm wide, at the map's edge) moves up to 9 mm past
-  the edge (18 mm with the old glue), where the camera does not see it: camera vs
-  ``compressed_mm2`` 0.977 on the quick gap path (0.999 against the foam in view).
+  crosses a skin triangle crushed thin within one iteration is not caught. In the 10 mm
+  gap drag boundary vertices still end up to 2.7 mm inside their own block (5 of 44
+  moves; 3.6 mm and 8 of 44 without self-contact); in 120 random walks through that gap
+  (10 mm off centre, turned up to 0.3 rad) 523 of 5,400 moves had an outline crossing
+  itself (886 without), slivers between edges two apart (an accordion), and every walk
+  recovered (without self-contact one stayed folded, 53 mm). It costs 6-20 % of the
+  paper path's physics.
+- The glue (``glue = 1``) lets a block shift as a whole: pushed 23 mm at its side,
+  block L of the quick scenario moves up to 18 mm at its far side, past the map's edge,
+  where the camera does not see it (camera vs ``compressed_mm2`` 0.86 on that path,
+  0.999 against the foam in view). ``glue = 3`` (the thin-layer foundation, which is
+  the softest a base-glued layer can be, see ``FoamMaterial``) gives 0.976 there but
+  folds the 10 mm gap drag (34 mm left, inverted triangles); 2 leaves a triangle
+  inverted in passing.
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
   the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
   tuck under).

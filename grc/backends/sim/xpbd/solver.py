@@ -60,9 +60,9 @@ class FoamMaterial:
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
     Coulomb coefficient foam-table, on the real weight (``density``; package
-    docstring). ``glue``: the glue's foundation stiffness as a multiple of the bonded
-    base's ``3 mu / height`` per mm^2 of footprint (``base_shear_stiffness``; 1: bonded
-    over the whole footprint, 0: not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
+    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height``
+    per mm^2 of footprint (3: a block bonded over its footprint, ``base_shear_stiffness``;
+    package docstring; 0: not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
     force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
     """
 
@@ -84,7 +84,9 @@ class XpbdSettings:
     ``iterations``: solver iterations per substep. ``untangle``: extra passes of only
     the det floor and contact after them (opens triangles wrapped round robot
     corners); ``max_untangle``: up to this many while a pass still found a triangle
-    below the floor or a vertex deeper than ``SKIN`` in a contact. ``settle_steps``: substeps with the
+    below the floor or a vertex deeper than ``SKIN`` in a contact (the default, equal to
+    ``untangle``, runs a fixed two: see the package docstring on the bonded glue, which
+    needs more). ``settle_steps``: substeps with the
     robot still after each move. ``kh``: mass scaling (see package docstring): a wave
     crosses ``kh`` of an element per substep. ``j_min``: the floor on ``det F``.
     ``corner_depth``: how deep a robot corner may be inside a block and still push its
@@ -103,10 +105,10 @@ class XpbdSettings:
     max_travel: float = 1.0
     iterations: int = 3
     untangle: int = 2
-    max_untangle: int = 8
+    max_untangle: int = 2
     settle_steps: int = 5
     kh: float = 0.35
-    j_min: float = 0.4
+    j_min: float = 0.25
     corner_depth: float = 6.0
     active_margin: float = 5.0
     rest_tolerance: float = 0.05
@@ -159,7 +161,7 @@ class XpbdFoam:
                 raise BackendError(f"xpbd: bad material {m} (E > 0, 0 <= nu < 0.5, 0 <= damping < 1, "
                                    "friction, table_friction, glue >= 0, density > 0)")
         if not (s.spacing > 0 and s.height > 0 and s.dt > 0 and s.max_travel > 0 and s.iterations >= 1
-                and s.untangle >= 0 and s.settle_steps >= 0 and s.kh > 0 and 0 < s.j_min < 1 and s.corner_depth >= 0):
+                and s.untangle >= 0 and s.max_untangle >= 0 and s.settle_steps >= 0 and s.kh > 0 and 0 < s.j_min < 1 and s.corner_depth >= 0):
             raise BackendError(f"xpbd: bad settings {s}")
         self.polygons = tuple(polygons)
         mesh = self.mesh = build_mesh(polygons, s.spacing)
@@ -207,7 +209,9 @@ class XpbdFoam:
         self._w0 = 1.0 / mass
         self._w = self._w0.copy()
         vb = per_block[mesh.block]
-        k_glue = vb[:, 7] * base_shear_stiffness(vb[:, 0], s.height)  # per mm^2 of footprint
+        # Foundation stiffness per mm^2 of footprint, glue x mu / H: glue = 3 is the bonded
+        # base (base_shear_stiffness), the default 1 a third of it (package docstring).
+        k_glue = vb[:, 7] * vb[:, 0] / s.height
         self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
         self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
         self._friction = vb[:, 5].copy()
