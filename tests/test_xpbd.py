@@ -35,6 +35,7 @@ HEIGHT = 50.0
 PUSH_BLOCK = np.array([[-40.0, -100.0], [40.0, -100.0], [40.0, -20.0], [-40.0, -20.0]])
 PUSH_START = np.array([15.0, 0.0, 0.0])
 PENETRATION_TOL = 0.01  # mm: vertices are put 1e-3 mm outside the robot
+BONDED = 3.0  # glue: a block bonded over its footprint, k = 3 mu / H (solver.base_shear_stiffness)
 FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -567,9 +568,113 @@ def test_bad_input_is_a_backend_error():
         XpbdFoam([PUSH_BLOCK, PUSH_BLOCK + 200], [FoamMaterial()], ROBOT)
     with pytest.raises(BackendError):
         XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT, XpbdSettings(j_min=0.0))
+    with pytest.raises(BackendError):
+        XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT, XpbdSettings(max_untangle=-1))
     engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
     with pytest.raises(BackendError):
         engine.reset(np.array([0.0, 0.0]))
     engine.reset(PUSH_START)
     with pytest.raises(BackendError):
         engine.move(np.array([np.nan, 0.0]), 0.0, 1)
+
+
+def test_health_reports_the_planted_faults_of_awake_blocks_only():
+    """``health()``: a vertex planted inside the robot is the deepest, with its depth; a
+    swapped pair of vertices inverts their triangles; a NaN makes it not finite; a
+    block asleep is not looked at."""
+    engine = push_engine()
+    engine.move(np.array([15.0, -10.0]), 0.0, 1)
+    h = engine.health()
+    assert h.finite and h.worst >= 0 and h.displacement > 5.0 and h.inverted.tolist() == [0]
+    assert h.depth < PENETRATION_TOL
+    i = int(np.argmin(np.linalg.norm(engine.rest - [15.0, -25.0], axis=1)))  # 5 mm in from the flat edge (y = -30)
+    engine._x[i] = [15.0, -25.0]
+    h = engine.health()
+    assert h.deepest == i and h.depth == pytest.approx(5.0, abs=1e-9)
+    a, b, _ = engine.triangles[0]
+    engine._x[a], engine._x[b] = engine._x[b].copy(), engine._x[a].copy()
+    assert engine.health().inverted[0] >= 1
+    engine._x[a, 0] = np.nan
+    assert not engine.health().finite
+    engine._awake[:] = False
+    h = engine.health()
+    assert h.worst == -1 and h.deepest == -1 and h.inverted.tolist() == [0] and not h.finite
+
+
+def test_the_bonded_glue_folds_the_gap_drag_unless_untangling_runs_to_the_end():
+    """With the bonded glue (``glue = 3``) two untangling passes leave the 10 mm gap drag
+    folded (measured 28-34 mm left, inverted triangles); passes until the floor and the
+    contacts find nothing (``max_untangle = 8``) leave it sound and recovered (0 mm)."""
+    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
+
+    def drag(settings: XpbdSettings) -> tuple[float, float]:
+        engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(glue=BONDED), ROBOT, settings)
+        engine.reset(np.array([15.0, -70.0, 0.0]))
+        smallest = np.inf
+        for y in np.arange(-65.0, 155.0, 5.0):
+            engine.move(np.array([15.0, y]), 0.0, 1)
+            smallest = min(smallest, float(engine.signed_areas().min()))
+        engine.settle(400)
+        return smallest, residual(engine)
+
+    fixed_area, fixed_left = drag(XpbdSettings())
+    full_area, full_left = drag(XpbdSettings(max_untangle=8))
+    assert fixed_area <= 0.0 or fixed_left > 5.0
+    assert full_area > 0.0 and full_left < 1.0
+
+
+def rigidly_moved_energy(shift: np.ndarray, turn: float) -> tuple[float, XpbdFoam]:
+    """A bonded 80 x 80 mm block (``glue = 3``), every vertex moved rigidly (turned by ``turn`` rad about
+    the centroid, then shifted by ``shift`` mm): its energy, J (the triangles store none)."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(glue=BONDED), ROBOT)
+    centre = engine.rest.mean(axis=0)
+    c, s_ = np.cos(turn), np.sin(turn)
+    p = engine.rest - centre
+    engine._x = centre + shift + p @ np.array([[c, s_], [-s_, c]])
+    return engine.energy(), engine
+
+
+@pytest.mark.parametrize("shift", [0.5, 2.0, 5.0])
+def test_a_rigid_shift_of_a_glued_block_costs_the_base_shear_of_its_footprint(shift):
+    """Closed form of the glue (``solver.base_shear_stiffness``): a rigid shift ``d`` of a
+    block bonded over its footprint ``A`` stores ``k A d^2 / 2``, ``k = 3 mu / H``."""
+    energy, _ = rigidly_moved_energy(np.array([shift, 0.0]), 0.0)
+    mu = E_PA / (2 * 1.3) * 1e-3  # kg / (mm s^2)
+    assert energy == pytest.approx(0.5 * (3 * mu / HEIGHT) * 6400.0 * shift**2 * 1e-6, rel=1e-9)
+
+
+def test_a_rigid_turn_of_a_glued_block_costs_the_base_shear_of_its_polar_moment():
+    """A turn ``theta`` about the centroid stores ``k J theta^2 / 2`` (small angle), ``J =
+    A (a^2 + b^2) / 12`` of the 80 x 80 mm footprint; the vertices' lumped areas carry
+    the polar moment to within 10 %."""
+    theta = 0.01
+    energy, _ = rigidly_moved_energy(np.zeros(2), theta)
+    mu = E_PA / (2 * 1.3) * 1e-3
+    polar = 6400.0 * (80.0**2 + 80.0**2) / 12.0
+    assert energy == pytest.approx(0.5 * (3 * mu / HEIGHT) * polar * theta**2 * 1e-6, rel=0.10)
+
+
+def decay_length(nu: float, height: float) -> float:
+    """A glued 40 x 300 mm strip pushed 2 mm at its end by a frictionless plate, settled:
+    the length over which the displacement along it falls by e, fitted over 20..140 mm
+    from the plate, mm."""
+    strip = np.array([[0.0, 0.0], [40.0, 0.0], [40.0, 300.0], [0.0, 300.0]])
+    plate = np.array([[-100.0, -30.0], [140.0, -30.0], [140.0, 0.0], [-100.0, 0.0]])
+    material = FoamMaterial(poisson_ratio=nu, friction=0.0, table_friction=0.0, glue=BONDED)
+    engine = XpbdFoam([strip], material, plate, XpbdSettings(height=height))
+    engine.reset(np.zeros(3))
+    engine.move(np.array([0.0, 2.0]), 0.0, 1)
+    engine.settle(400)
+    y, u = engine.rest[:, 1], (engine.positions() - engine.rest)[:, 1]
+    fit = (y >= 20.0) & (y <= 140.0)
+    return -1.0 / np.polyfit(y[fit], np.log(np.maximum(u[fit], 1e-12)), 1)[0]
+
+
+@pytest.mark.parametrize("nu, height", [(0.0, 50.0), (0.3, 50.0), (0.45, 50.0), (0.3, 30.0)])
+def test_a_push_into_a_glued_strip_decays_over_the_base_shear_length(nu, height):
+    """Closed form of the bonded block: a slender strip (uniaxial stress, modulus E) on a
+    foundation ``k = 3 mu / H`` carries a push at its end as ``exp(-y / l)`` (``E H u'' =
+    k u``), ``l = sqrt(E H / k) = H sqrt(2 (1 + nu) / 3)``: 41, 47, 49 mm at H = 50 mm
+    (measured within 1 %). Tolerance 5 %."""
+    expected = height * np.sqrt(2.0 * (1.0 + nu) / 3.0)
+    assert decay_length(nu, height) == pytest.approx(expected, rel=0.05)

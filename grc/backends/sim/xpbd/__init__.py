@@ -56,6 +56,23 @@ The model
   With ``glue = 3`` (``2.5``) the 10 mm gap drag folds: triangles invert where the
   robot's front corner drags the block's surface along its side, and 34 (21) mm stay
   folded; 2 leaves one triangle inverted in passing, then recovers.
+  The bonded value ``glue = 3`` (``solver.base_shear_stiffness``: derivation, rigid
+  shift and turn energies and the 47 mm decay length of a push, all tested) was tried
+  as the default and not kept. What it moved: the gap drag stays sound once the
+  untangling passes run until the floor and contacts find nothing (``max_untangle`` 8,
+  tested; two passes fold it); the outer quarter of a block in the gap drag moves 55
+  mm at most, 12.6 mm on average (73 and 22 mm at ``glue = 1``); block L of the quick
+  scenario goes 9-10 mm past the map's edge (18), camera vs ``compressed_mm2`` 0.96 on
+  its planned path (0.78), 0.975 on the quick gap path (0.86); the paper path's
+  correlation 0.9986 (0.992), deep 0.9996 (0.9985); paper.yaml cost vs open loop 0.796
+  zero-step, 0.583 one-step. But random walks through the 10 mm gap (off centre,
+  turning) fold or fling a vertex: 6 of 12 at ``j_min`` 0.25 and 8 passes, 0 of 12
+  at ``j_min`` 0.4, and then 3 of 40 at 8 passes, and hypothesis found a mild walk
+  (3 mm off centre, 0.14 rad) that fails even at 16 passes and ``j_min`` 0.4; at
+  ``glue = 1`` 0 of 120 fail. The blocks held in place are crushed harder beside the
+  robot, at the floor, where the Gauss-Seidel contact and floor passes do not always
+  find a consistent state. So ``glue = 1`` stays until the contact solve is robust
+  there (a densification energy instead of the hard floor is the next thing to try).
 - Table friction (``FoamMaterial.table_friction``): Coulomb friction with the table at
   position level, static and kinetic, once per substep (in the last iteration, before
   the contacts): a vertex's slip over the substep is cut by ``mu N h^2 / m``, the

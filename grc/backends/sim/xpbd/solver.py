@@ -22,6 +22,36 @@ from grc.core.errors import BackendError
 G_MM = 9810.0  # gravity, mm / s^2
 
 
+def base_shear_stiffness(mu, height: float):
+    """The glue's foundation stiffness per unit footprint, ``3 mu / H`` (kg / (mm^2 s^2)
+    for ``mu`` in kg / (mm s^2) and ``H`` in mm): the base shear a block bonded to the
+    table over its whole footprint puts up against the mean in-plane displacement of a
+    column of foam.
+
+    Derivation (the thin-layer limit). The 2-D mesh carries each column's mean
+    displacement ``u_bar`` over the height ``0 <= z <= H``. The column is bonded at
+    ``z = 0`` (``u = 0``) and free at the top (``du/dz = 0``); the in-plane force that
+    moves it is carried by the foam's in-plane stresses, spread over the height, so
+    ``mu d2u/dz2`` is uniform in ``z`` and the profile is the parabola
+    ``u(z) = U (2 z / H - z^2 / H^2)``, whose mean is ``u_bar = 2 U / 3``. The shear at the
+    base is ``tau = mu du/dz (0) = 2 mu U / H = 3 mu u_bar / H``. So the base holds each
+    mm^2 of footprint with ``k = 3 mu / H``; a rigid shift of a whole block (every column
+    alike) is held by ``k`` times its footprint, a turn by ``k`` times its polar moment.
+    The parabola is the least shear energy any profile with a still base and a free top
+    has for a given mean, so ``3 mu / H`` is the softest a bonded block can be; where the
+    robot's vertical face moves the column evenly over its height the base layer is
+    sheared harder (stiffer), which this leaves out. A push into the end of a slender
+    glued strip decays as ``exp(-y / l)``, ``l = sqrt(E H / k) = H sqrt(2 (1 + nu) / 3)``,
+    47 mm for ``H = 50`` mm and ``nu = 0.3`` (tested): blocks of 60-100 mm, as on the
+    paper's map, are about two decay lengths across, so their far side still moves a
+    fifth to a tenth of the dent.
+
+    >>> round(float(base_shear_stiffness(11.538462, 50.0)), 6)
+    0.692308
+    """
+    return 3.0 * mu / height
+
+
 @dataclass(frozen=True)
 class FoamMaterial:
     """One block's foam.
@@ -30,8 +60,9 @@ class FoamMaterial:
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
     Coulomb coefficient foam-table, on the real weight (``density``; package
-    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height`` per mm^2 of footprint (package docstring; 0:
-    not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
+    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height``
+    per mm^2 of footprint (3: a block bonded over its footprint, ``base_shear_stiffness``;
+    package docstring; 0: not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
     force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
     """
 
@@ -52,7 +83,10 @@ class XpbdSettings:
     ``max_travel``: largest robot travel per substep (any point of the robot), mm.
     ``iterations``: solver iterations per substep. ``untangle``: extra passes of only
     the det floor and contact after them (opens triangles wrapped round robot
-    corners). ``settle_steps``: substeps with the
+    corners); ``max_untangle``: up to this many while a pass still found a triangle
+    below the floor or a vertex deeper than ``SKIN`` in a contact (the default, equal to
+    ``untangle``, runs a fixed two: see the package docstring on the bonded glue, which
+    needs more). ``settle_steps``: substeps with the
     robot still after each move. ``kh``: mass scaling (see package docstring): a wave
     crosses ``kh`` of an element per substep. ``j_min``: the floor on ``det F``.
     ``corner_depth``: how deep a robot corner may be inside a block and still push its
@@ -71,6 +105,7 @@ class XpbdSettings:
     max_travel: float = 1.0
     iterations: int = 3
     untangle: int = 2
+    max_untangle: int = 2
     settle_steps: int = 5
     kh: float = 0.35
     j_min: float = 0.25
@@ -126,7 +161,7 @@ class XpbdFoam:
                 raise BackendError(f"xpbd: bad material {m} (E > 0, 0 <= nu < 0.5, 0 <= damping < 1, "
                                    "friction, table_friction, glue >= 0, density > 0)")
         if not (s.spacing > 0 and s.height > 0 and s.dt > 0 and s.max_travel > 0 and s.iterations >= 1
-                and s.untangle >= 0 and s.settle_steps >= 0 and s.kh > 0 and 0 < s.j_min < 1 and s.corner_depth >= 0):
+                and s.untangle >= 0 and s.max_untangle >= 0 and s.settle_steps >= 0 and s.kh > 0 and 0 < s.j_min < 1 and s.corner_depth >= 0):
             raise BackendError(f"xpbd: bad settings {s}")
         self.polygons = tuple(polygons)
         mesh = self.mesh = build_mesh(polygons, s.spacing)
@@ -174,7 +209,9 @@ class XpbdFoam:
         self._w0 = 1.0 / mass
         self._w = self._w0.copy()
         vb = per_block[mesh.block]
-        k_glue = vb[:, 7] * vb[:, 0] / s.height  # foundation stiffness per mm^2
+        # Foundation stiffness per mm^2 of footprint, glue x mu / H: glue = 3 is the bonded
+        # base (base_shear_stiffness), the default 1 a third of it (package docstring).
+        k_glue = vb[:, 7] * vb[:, 0] / s.height
         self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
         self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
         self._friction = vb[:, 5].copy()
@@ -316,18 +353,22 @@ class XpbdFoam:
         if len(blocks):
             verts, tris = self._members(blocks)
             ov = _overlaps(box, s.spacing)
-            pairs = np.array([(a, b) for a in blocks for b in blocks if a < b and ov[a, b]], dtype=np.int64)
+            r, c = np.nonzero(np.triu(ov[np.ix_(blocks, blocks)], 1))  # row-major: a < b, ascending
+            pairs = np.stack([blocks[r], blocks[c]], axis=1).astype(np.int64)
             force = np.zeros(3)
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
                      self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dx,
                      self._damping, verts, tris, blocks,
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
-                     n_move, n_settle, s.dt, s.iterations, s.untangle, s.j_min, s.corner_depth,
+                     n_move, n_settle, s.dt, s.iterations, s.untangle, max(s.untangle, s.max_untangle), s.j_min,
+                     s.corner_depth,
                      len(self.polygons), s.spacing, self._work, force)
             self._force = force
-            self._check(verts)
-            self._sleep(blocks, start, end)
+            extremes = np.zeros((len(blocks), 5))
+            _block_extremes(self._x, self._v, self.rest, mesh.vertex_ptr, blocks, extremes)
+            self._check(blocks, extremes)
+            self._sleep(blocks, end, extremes)
         else:
             self._force = np.zeros(3)
         return (n_move + n_settle) * s.dt
@@ -342,35 +383,63 @@ class XpbdFoam:
             self._ranges[key] = (verts.astype(np.int64), tris.astype(np.int64))
         return self._ranges[key]
 
-    def _sleep(self, blocks: np.ndarray, start: np.ndarray, end: np.ndarray) -> None:
-        """Blocks away from the robot and back at rest go exactly to rest and sleep."""
+    def _sleep(self, blocks: np.ndarray, end: np.ndarray, extremes: np.ndarray) -> None:
+        """Blocks away from the robot and back at rest go exactly to rest and sleep
+        (``extremes``: ``_block_extremes`` of ``blocks``)."""
         s, mesh = self.settings, self.mesh
         box = self._boxes()
         lo, hi = self._swept_box(end, end)
-        for b in blocks:
+        far = np.any(box[blocks, :2] > hi, axis=1) | np.any(box[blocks, 2:] < lo, axis=1)
+        still = far & (extremes[:, 2] < s.rest_tolerance) & (extremes[:, 3] * s.dt < s.rest_tolerance)
+        self._awake[blocks] = ~still
+        for b in blocks[still]:
             sl = slice(mesh.vertex_ptr[b], mesh.vertex_ptr[b + 1])
-            far = np.any(box[b, :2] > hi) or np.any(box[b, 2:] < lo)
-            disp = float(np.abs(self._x[sl] - self.rest[sl]).max())
-            speed = float(np.abs(self._v[sl]).max()) * s.dt
             pinned = self._w[sl] == 0.0
-            if far and disp < s.rest_tolerance and speed < s.rest_tolerance:
-                keep = self._x[sl][pinned]
-                self._x[sl] = self.rest[sl]
-                self._x[sl][pinned] = keep
-                self._v[sl] = 0.0
-                self._awake[b] = False
-            else:
-                self._awake[b] = True
+            keep = self._x[sl][pinned]
+            self._x[sl] = self.rest[sl]
+            self._x[sl][pinned] = keep
+            self._v[sl] = 0.0
 
-    def _check(self, verts: np.ndarray) -> None:
-        x = self._x[verts]
-        if not np.all(np.isfinite(x)):
+    def _check(self, blocks: np.ndarray, extremes: np.ndarray) -> None:
+        if np.any(extremes[:, 4] > 0.0):
             raise BackendError("xpbd: the simulation exploded (vertex positions are not finite)")
-        disp = np.linalg.norm(x - self.rest[verts], axis=1)
-        worst = int(np.argmax(disp))
-        if disp[worst] > self.settings.max_displacement:
-            raise BackendError(f"xpbd: a vertex of block {int(self.block[verts[worst]])} is {disp[worst]:.1f} mm "
+        k = int(np.argmax(extremes[:, 0]))
+        if extremes[k, 0] > self.settings.max_displacement:
+            raise BackendError(f"xpbd: a vertex of block {int(blocks[k])} is {extremes[k, 0]:.1f} mm "
                                f"from rest (max_displacement {self.settings.max_displacement:.0f} mm)")
+
+    def health(self) -> Health:
+        """The state's soundness over the blocks awake after the last move (a sleeping
+        block is exactly at rest), for guards; one compiled pass."""
+        mesh = self.mesh
+        blocks = np.flatnonzero(self._awake).astype(np.int64)
+        robot = self.robot_polygon()
+        ints = np.full(2, -1, dtype=np.int64)
+        values = np.zeros(2)
+        inverted = np.zeros(len(self.polygons), dtype=np.int64)
+        finite = _health(self._x, self.rest, self.triangles, mesh.vertex_ptr, mesh.tri_ptr, blocks, robot, ints,
+                         values, inverted)
+        return Health(finite=bool(finite), worst=int(ints[0]), displacement=float(values[0]), deepest=int(ints[1]),
+                      depth=float(values[1]), inverted=inverted)
+
+
+@dataclass(frozen=True)
+class Health:
+    """``XpbdFoam.health()``: the soundness of the blocks awake after the last move.
+
+    ``finite``: every vertex position is finite. ``worst``: the awake vertex furthest
+    from rest (-1: none awake), ``displacement`` its distance, mm. ``deepest``: the
+    awake vertex deepest inside the robot polygon (-1: none inside), ``depth`` its
+    distance to the robot's outline, mm. ``inverted``: ``(b,)`` per block the number
+    of triangles with signed area <= 0 (0 for a sleeping block).
+    """
+
+    finite: bool
+    worst: int
+    displacement: float
+    deepest: int
+    depth: float
+    inverted: np.ndarray
 
 
 def mesh_outlines(mesh, x: np.ndarray) -> list[np.ndarray]:
@@ -393,7 +462,8 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 @numba.njit(cache=True)
 def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
              verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
-             n_move, n_settle, h, iterations, untangle, j_min, corner_depth, n_blocks, cell, work, force_out):
+             n_move, n_settle, h, iterations, untangle, max_untangle, j_min, corner_depth, n_blocks, cell, work,
+             force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
     ``(x, y, theta)``, then ``n_settle`` with it still, over the active ``verts``,
     ``tris``, ``blocks``. Leaves the last substep's contact sum (kg mm) in ``force_out``."""
@@ -429,23 +499,29 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
         force = np.zeros(3)
         for k in range(verts.shape[0]):
             held[verts[k]] = False
-        for it in range(iterations + untangle):
+        it = 0
+        while True:
             if it < iterations:
                 cons.project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, tris, inv_h2)
                 cons.project_tethers(x, w, rest, tether_alpha, lam_t, verts, inv_h2)
             for k in range(verts.shape[0]):
                 i = verts[k]
                 w_free[i] = 0.0 if held[i] else w[i]
-            cons.project_floor(x, w_free, tri, dminv, tris, j_min)
+            unresolved = cons.project_floor(x, w_free, tri, dminv, tris, j_min)
             if it == iterations + untangle - 1:
                 contact.table_friction(x, xp, w, verts, table_dx)
             _update_boxes(x, loop_ptr, loop_idx, blocks, box)
-            contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
+            unresolved += contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
             if self_contact:
-                contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
-            contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth, pose, force,
-                                  held)
-            contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
+                unresolved += contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
+            unresolved += contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth,
+                                                pose, force, held)
+            unresolved += contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
+            it += 1
+            # Untangling goes on while the floor or a contact still had to move something
+            # (each pass may push a vertex into another constraint), up to max_untangle.
+            if it >= iterations + untangle and (unresolved == 0 or it >= iterations + max_untangle):
+                break
         for k in range(verts.shape[0]):
             i = verts[k]
             v[i, 0], v[i, 1] = (x[i, 0] - xp[i, 0]) / h, (x[i, 1] - xp[i, 1]) / h
@@ -468,3 +544,58 @@ def _update_boxes(x, loop_ptr, loop_idx, blocks, box):
             lox, loy = min(lox, x[i, 0]), min(loy, x[i, 1])
             hix, hiy = max(hix, x[i, 0]), max(hiy, x[i, 1])
         box[b, 0], box[b, 1], box[b, 2], box[b, 3] = lox, loy, hix, hiy
+
+
+@numba.njit(cache=True)
+def _block_extremes(x, v, rest, vertex_ptr, blocks, out):
+    """Per block of ``blocks`` into ``out (len(blocks), 5)``: the largest distance from
+    rest (mm), the vertex with it, the largest coordinate offset from rest (mm), the
+    largest velocity coordinate (mm/s), and 1 if a position is not finite."""
+    for m in range(blocks.shape[0]):
+        b = blocks[m]
+        worst, at, off, speed, bad = -1.0, -1, 0.0, 0.0, 0.0
+        for i in range(vertex_ptr[b], vertex_ptr[b + 1]):
+            dx, dy = x[i, 0] - rest[i, 0], x[i, 1] - rest[i, 1]
+            if not (math.isfinite(dx) and math.isfinite(dy)):
+                bad = 1.0
+                continue
+            d = math.sqrt(dx * dx + dy * dy)
+            if d > worst:
+                worst, at = d, i
+            off = max(off, abs(dx), abs(dy))
+            speed = max(speed, abs(v[i, 0]), abs(v[i, 1]))
+        out[m, 0], out[m, 1], out[m, 2], out[m, 3], out[m, 4] = worst, at, off, speed, bad
+
+
+@numba.njit(cache=True)
+def _health(x, rest, tri, vertex_ptr, tri_ptr, blocks, robot, ints, values, inverted):
+    """``XpbdFoam.health``'s pass: ``ints = [worst, deepest]``, ``values = [displacement,
+    depth]``, ``inverted[b]`` counts; returns whether every position is finite."""
+    finite = True
+    for i in range(x.shape[0]):
+        if not (math.isfinite(x[i, 0]) and math.isfinite(x[i, 1])):
+            finite = False
+    lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+    for e in range(robot.shape[0]):
+        lox, loy = min(lox, robot[e, 0]), min(loy, robot[e, 1])
+        hix, hiy = max(hix, robot[e, 0]), max(hiy, robot[e, 1])
+    values[0], values[1] = 0.0, 0.0
+    for m in range(blocks.shape[0]):
+        b = blocks[m]
+        for i in range(vertex_ptr[b], vertex_ptr[b + 1]):
+            px, py = x[i, 0], x[i, 1]
+            d = math.sqrt((px - rest[i, 0]) ** 2 + (py - rest[i, 1]) ** 2)
+            if ints[0] < 0 or d > values[0]:
+                ints[0], values[0] = i, d
+            if lox <= px <= hix and loy <= py <= hiy and contact.in_polygon(px, py, robot):
+                depth = contact.nearest_on_polygon(px, py, robot)[2]
+                if ints[1] < 0 or depth > values[1]:
+                    ints[1], values[1] = i, depth
+        n = 0
+        for t in range(tri_ptr[b], tri_ptr[b + 1]):
+            i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
+            area = ((x[i1, 0] - x[i0, 0]) * (x[i2, 1] - x[i0, 1]) - (x[i1, 1] - x[i0, 1]) * (x[i2, 0] - x[i0, 0]))
+            if not area > 0.0:
+                n += 1
+        inverted[b] = n
+    return finite
