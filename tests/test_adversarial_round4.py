@@ -142,6 +142,26 @@ def test_a_kernel_compiles_where_numba_has_nowhere_to_cache(monkeypatch):
     assert jit.compiled(twice)()(21) == 42
 
 
+def test_the_xpbd_kernels_load_where_numba_has_nowhere_to_cache():
+    """The xpbd foam's kernels too (they were ``numba.njit(cache=True)`` at import, so
+    ``backend.sim.model: xpbd`` died with 'no locator available' in a read-only install).
+    A fresh interpreter: the modules must be imported, not found already loaded."""
+    import subprocess
+    import sys
+
+    code = (
+        "from numba.core import caching\n"
+        "caching.CacheImpl._locator_classes = []\n"
+        "import numpy as np\n"
+        "from grc.backends.sim.xpbd import contact, constraints, solver\n"
+        "square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])\n"
+        "print(contact.in_polygon(0.5, 0.5, square), contact.in_polygon(2.0, 0.5, square))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.split() == ["True", "False"]
+
+
 def _read_only_runner(tmp_path):
     """A command prefix that runs with ``site`` (and HOME) read-only: a read-only bind
     mount as root (root ignores file modes), the file modes otherwise; None if neither."""

@@ -123,11 +123,13 @@ Limits
 
 numba
 -----
-Hot loops are ``@numba.njit(cache=True)``. The cache is per module: a change to a kernel
+Hot loops are ``@cached_njit()`` (``grc.core.jit``: numba's ``njit(cache=True)``, or
+uncached where numba has nowhere to write a cache). The cache is per module: a change to a kernel
 in ``contact.py`` or ``constraints.py`` is not seen by a cached caller in
 ``solver.py`` (numba does not track cross-module dependencies); delete
-``__pycache__`` after editing kernels. Set ``NUMBA_CACHE_DIR`` to a writable folder
-where the package folder is read-only.
+``__pycache__`` after editing kernels. Where the package folder is read-only, numba
+caches under ``NUMBA_CACHE_DIR`` or the user's home, and compiles per process when
+neither is writable.
 """
 
 from grc.backends.sim.xpbd.mesh import BlockMesh, Mesh, build_mesh, mesh_block

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from grc.core.jit import cached_njit
 
 # A triangle this far below the floor (in det F: 1e-4 of a 50 mm^2 triangle's area is
 # 0.005 mm^2) is not yet untangled; closer is round-off of the last projection.
@@ -58,7 +59,7 @@ def lame(e_pa: float, nu: float) -> tuple[float, float]:
     return e / (2.0 * (1.0 + nu)), e * nu / (1.0 - nu * nu)
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _apply(x, w, i0, i1, i2, g1x, g1y, g2x, g2y, c, alpha, lam_old):
     """One XPBD step on a triangle constraint with gradients ``g1, g2`` (``g0 = -g1 - g2``).
     Returns the multiplier increment."""
@@ -77,7 +78,7 @@ def _apply(x, w, i0, i1, i2, g1x, g1y, g2x, g2y, c, alpha, lam_old):
     return dl
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _rotation(f00, f01, f10, f11):
     """``(cos, sin)`` of the rotation of the 2-D polar decomposition ``F = R S``: the
     angle ``atan2(f10 - f01, f00 + f11)``, without trigonometry."""
@@ -88,7 +89,7 @@ def _rotation(f00, f01, f10, f11):
     return c / n, s / n
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _deformation(x, tri, dminv, t):
     i0, i1, i2 = tri[t, 0], tri[t, 1], tri[t, 2]
     e1x, e1y = x[i1, 0] - x[i0, 0], x[i1, 1] - x[i0, 1]
@@ -97,7 +98,7 @@ def _deformation(x, tri, dminv, t):
     return (e1x * a + e2x * c, e1x * b + e2x * d, e1y * a + e2y * c, e1y * b + e2y * d)
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, active, inv_h2):
     """One Gauss-Seidel pass over the ``active`` triangles: deviatoric, then area.
 
@@ -156,7 +157,7 @@ def project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, active, 
         x[i0, 0], x[i0, 1], x[i1, 0], x[i1, 1], x[i2, 0], x[i2, 1] = x0x, x0y, x1x, x1y, x2x, x2y
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def project_floor(x, w, tri, dminv, active, j_min):
     """Densification floor ``det F >= j_min``: hard (zero compliance), pushing only.
 
@@ -181,7 +182,7 @@ def project_floor(x, w, tri, dminv, active, j_min):
     return unresolved
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def project_tethers(x, w, rest, tether_alpha, lam_t, active, inv_h2):
     """One pass of zero-length tethers ``x_i - rest_i = 0`` (two constraints per vertex)."""
     for k in range(active.shape[0]):
@@ -196,7 +197,7 @@ def project_tethers(x, w, rest, tether_alpha, lam_t, active, inv_h2):
             x[i, d] += w[i] * dl
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def triangle_energy(x, tri, dminv, vol, mu, lam, out):
     """Fixed-corotated energy per triangle into ``out (t,)``, kg mm^2 / s^2 (1e-6 J).
 

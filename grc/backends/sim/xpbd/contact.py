@@ -30,8 +30,9 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from grc.core.jit import cached_njit
 
 # Vertices are put this far outside the robot (mm): a vertex left exactly on an edge
 # would test inside or outside by round-off.
@@ -48,7 +49,7 @@ def self_contact_work(longest_loop: int) -> np.ndarray:
     return np.zeros(2 * (MAX_CELLS + 1) + 4 * longest_loop + 16 * longest_loop, dtype=np.int64)
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def transform(local, pose, out):
     """``out = R(pose[2]) local + pose[:2]`` for ``local (k, 2)``."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -57,7 +58,7 @@ def transform(local, pose, out):
         out[i, 1] = s * local[i, 0] + c * local[i, 1] + pose[1]
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def in_polygon(px, py, poly):
     """Crossing-number point-in-polygon for ``poly (k, 2)``."""
     k = poly.shape[0]
@@ -73,7 +74,7 @@ def in_polygon(px, py, poly):
     return inside
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def in_loop(px, py, x, idx, start, stop):
     """Point-in-polygon for the loop ``x[idx[start:stop]]``."""
     inside = False
@@ -89,7 +90,7 @@ def in_loop(px, py, x, idx, start, stop):
     return inside
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def nearest_on_polygon(px, py, poly):
     """Nearest outline point of ``poly (k, 2)`` to ``(px, py)``: ``(qx, qy, dist, edge)``
     (edge ``e`` runs from vertex ``e`` to ``e + 1``)."""
@@ -108,7 +109,7 @@ def nearest_on_polygon(px, py, poly):
     return bx, by, math.sqrt(best), be
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def nearest_on_loop(px, py, x, idx, start, stop):
     """Nearest edge of the loop ``x[idx[start:stop]]``: ``(dist, t, k)``: the edge from
     ``idx[k]`` to the next loop vertex, ``t`` in [0, 1] along it."""
@@ -127,7 +128,7 @@ def nearest_on_loop(px, py, x, idx, start, stop):
     return math.sqrt(best), bt, bk
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, force, held):
     """Push active vertices out of the robot polygon ``robot (k, 2)`` (world, at
     ``pose``), with Coulomb friction ``friction[i]`` against the robot's motion since
@@ -178,7 +179,7 @@ def robot_vertices(x, xp, w, mass, active, robot, pose, pose_prev, friction, for
     return unresolved
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, depth, pose, force, held):
     """Convex robot ``corners (c, 2)`` (world) push the nearest boundary edge of any
     active block (``blocks``) they are inside, when within ``depth`` of it (and mark
@@ -221,7 +222,7 @@ def robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, depth, p
     return unresolved
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _shift(x, mass, i, dx, dy, px, py, pose, force):
     """Move vertex ``i`` by ``(dx, dy)`` on behalf of the robot touching it at ``(px, py)``."""
     x[i, 0] += dx
@@ -231,7 +232,7 @@ def _shift(x, mass, i, dx, dy, px, py, pose, force):
     force[2] += mass[i] * ((px - pose[0]) * dy - (py - pose[1]) * dx)
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _separate(x, w, i, ia, ib, t, s, nx, ny):
     """Move vertex ``i`` and the edge ``ia``-``ib`` (at ``t`` along it) apart along the
     edge normal ``(nx, ny)`` by the signed gap ``s`` (< 0: overlapping), split by inverse
@@ -249,7 +250,7 @@ def _separate(x, w, i, ia, ib, t, s, nx, ny):
     return True
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
     """Block-vs-block contact for each ``pairs (p, 2)`` of blocks: boundary vertices of
     either inside the other's outline are pushed out through the nearest edge. Returns
@@ -282,7 +283,7 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
     return unresolved
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
     """Self-contact of each of ``blocks`` (module docstring): every boundary vertex
     against its block's ``skin`` triangles ``(a, b, c)`` (rows ``loop_ptr[b]:loop_ptr[b +
@@ -374,7 +375,7 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
     return fixed
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def table_friction(x, xp, w, active, limit):
     """Coulomb friction with the table at position level (Macklin et al. 2014's
     contact friction, the table as the contact): a vertex that moved less than

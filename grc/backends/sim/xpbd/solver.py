@@ -11,13 +11,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
 from grc.backends.sim.xpbd import constraints as cons
 from grc.backends.sim.xpbd import contact
 from grc.backends.sim.xpbd.mesh import build_mesh, ccw, signed_area, triangle_areas
 from grc.core.errors import BackendError
+from grc.core.jit import cached_njit
 
 G_MM = 9810.0  # gravity, mm / s^2
 
@@ -459,7 +459,7 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
     return ov
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
              verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
              n_move, n_settle, h, iterations, untangle, max_untangle, j_min, corner_depth, n_blocks, cell, work,
@@ -534,7 +534,7 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
                 force_out[d] = force[d]
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _update_boxes(x, loop_ptr, loop_idx, blocks, box):
     for m in range(blocks.shape[0]):
         b = blocks[m]
@@ -546,7 +546,7 @@ def _update_boxes(x, loop_ptr, loop_idx, blocks, box):
         box[b, 0], box[b, 1], box[b, 2], box[b, 3] = lox, loy, hix, hiy
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _block_extremes(x, v, rest, vertex_ptr, blocks, out):
     """Per block of ``blocks`` into ``out (len(blocks), 5)``: the largest distance from
     rest (mm), the vertex with it, the largest coordinate offset from rest (mm), the
@@ -567,7 +567,7 @@ def _block_extremes(x, v, rest, vertex_ptr, blocks, out):
         out[m, 0], out[m, 1], out[m, 2], out[m, 3], out[m, 4] = worst, at, off, speed, bad
 
 
-@numba.njit(cache=True)
+@cached_njit()
 def _health(x, rest, tri, vertex_ptr, tri_ptr, blocks, robot, ints, values, inverted):
     """``XpbdFoam.health``'s pass: ``ints = [worst, deepest]``, ``values = [displacement,
     depth]``, ``inverted[b]`` counts; returns whether every position is finite."""
