@@ -60,6 +60,15 @@ def test_volume_matches_direct_overlap(world, volume, ix, iy, k):
         assert c == pytest.approx(state_cost(world, FOOTPRINT, pose, samples=8), abs=0.5)
 
 
+def test_a_corner_poking_less_than_a_strip_out_of_the_map_is_invalid(volume):
+    """State (7, 12, 10): a corner 0.1 mm below the map's edge, less than the kernel's
+    0.625 mm coverage strip, so the kernel's support stayed inside and the state was
+    valid (the hypothesis test above found it about once in 25 runs)."""
+    corners = transform_points(volume.poses([(7, 12, 10)])[0], FOOTPRINT)
+    assert -2e-4 < corners.min() < 0
+    assert np.isinf(volume.at([(7, 12, 10)])[0])
+
+
 def test_rigid_obstacle_contact_is_invalid(world, volume):
     rock = world.block("rock").polygon
     centre = rock.mean(axis=0)

@@ -26,10 +26,14 @@ from grc.core.world import MaterialGrids, World, rasterize
 @dataclass(frozen=True)
 class Footprints:
     """Per-heading footprint kernels: ``kernels[k]`` is ``(2R+1, 2R+1)`` coverage in [0, 1];
-    entry ``[R + a, R + b]`` is cell ``(ix + b, iy + a)`` of a robot at state ``(ix, iy, k)``."""
+    entry ``[R + a, R + b]`` is cell ``(ix + b, iy + a)`` of a robot at state ``(ix, iy, k)``.
+    ``extents[k]`` is the footprint's exact box at heading ``k`` about the reference point,
+    ``[min x, min y, max x, max y]`` metres: the sampled coverage misses a corner that pokes
+    less than a strip into a cell, so leaving the map is judged on it."""
 
     kernels: np.ndarray
     radius: int
+    extents: np.ndarray
 
 
 def footprint_kernels(footprint: np.ndarray, cell: float, headings: int, samples: int = 8) -> Footprints:
@@ -69,11 +73,14 @@ def _footprint_kernels(key: bytes, shape: tuple[int, ...], cell: float, headings
     radius = int(np.ceil(reach / cell)) + 1
     size = 2 * radius + 1
     kernels = np.empty((headings, size, size))
+    extents = np.empty((headings, 4))
     for k in range(headings):
         poly = transform_points([radius * cell, radius * cell, TAU * k / headings], footprint)
         kernels[k] = coverage(poly, (size, size), cell, samples=samples)
-    kernels.flags.writeable = False  # shared by every caller of the cache
-    return Footprints(kernels, radius)
+        about = transform_points([0.0, 0.0, TAU * k / headings], footprint)
+        extents[k] = np.r_[about.min(axis=0), about.max(axis=0)]
+    kernels.flags.writeable = extents.flags.writeable = False  # shared by every caller of the cache
+    return Footprints(kernels, radius, extents)
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +110,9 @@ class CostVolume:
         """Cost of lattice states ``(n, 3)``."""
         idx = np.asarray(indices, dtype=int).reshape(-1, 3)
         return self.cost[idx[:, 2], idx[:, 1], idx[:, 0]]
+
+
+_EDGE = 1e-9  # metres: a footprint this close outside the map's edge is on it (round-off)
 
 
 def _correlate(image: np.ndarray, kernel: np.ndarray) -> np.ndarray:
@@ -163,10 +173,12 @@ def cost_volume(world: World, footprint: np.ndarray, headings: int, grids: Mater
         # The DFT leaves up to ~1e-7 cells of round-off in free space, which would break
         # exact cost ties in the planner; free space must cost exactly 0.
         overlap[overlap < 1e-6] = 0.0
-        # Leaving the map: the footprint's support reaches a cell outside the grid.
-        rows, cols = np.nonzero(kernel > 0)
-        invalid = ((iy + rows.min() - r < 0) | (iy + rows.max() - r >= ny)
-                   | (ix + cols.min() - r < 0) | (ix + cols.max() - r >= nx))
+        # Leaving the map: the footprint's exact box (not the kernel's support: the sampled
+        # coverage misses a corner poking less than a strip out), within round-off.
+        x0, y0, x1, y1 = kernels.extents[k]
+        x, y = ix * world.cell, iy * world.cell
+        invalid = ((x + x0 < -_EDGE) | (y + y0 < -_EDGE)
+                   | (x + x1 > nx * world.cell + _EDGE) | (y + y1 > ny * world.cell + _EDGE))
         if rigid is not None:
             # Touching a rigid cell is a binary dilation by the footprint's support.
             support = (kernel > 0).astype(np.uint8)
