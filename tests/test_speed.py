@@ -316,3 +316,139 @@ def test_the_gradient_of_its_cropped_transforms_is_that_of_the_whole_window(
     assert got.vector.tobytes() == want.vector.tobytes()
     assert (got.active, got.points, got.max_depth, got.residual) == (want.active, want.points, want.max_depth,
                                                                      want.residual)
+
+
+# ---------------------------------------------------------------- the pymunk build
+
+
+def _reference_reset(self, start):
+    """``PymunkFoam.reset`` as it was: a pymunk object per spring, one ``space.add``."""
+    import math
+
+    import pymunk
+
+    from grc.backends.sim import lattice as lt
+    from grc.backends.sim import pymunk_foam as pf
+
+    s, foam = self.s, self.foam
+    space = pymunk.Space()
+    space.iterations = s.iterations
+    space.gravity = (0.0, 0.0)
+    space.damping = pf.SPACE_DAMPING
+    if s.sleeping:
+        space.sleep_time_threshold = s.sleep_time
+        space.idle_speed_threshold = s.settle_speed * lt.MM_PER_M
+    area = self.spacing**2
+    mass = lt.MASS_PER_MM2 * area
+    particle_filter = pymunk.ShapeFilter(categories=pf._CONTACT, mask=pf._ROBOT)
+    bodies, parts = [], []
+    for x, y in foam.rest.tolist():
+        body = pymunk.Body(mass, math.inf)
+        body.position = (x, y)
+        shape = pymunk.Circle(body, self.radius)
+        shape.filter = particle_filter
+        shape.friction = s.friction
+        shape.elasticity = 0.0
+        parts += (body, shape)
+        bodies.append(body)
+    k_anchor = (lt.ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
+    c_anchor = (lt.ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
+    static = space.static_body
+    parts += [pymunk.DampedSpring(body, static, (0, 0), rest, 0.0, k, c)
+              for body, rest, k, c in zip(bodies, map(tuple, foam.rest.tolist()), k_anchor, c_anchor)]
+    for pairs, k in ((foam.structural, lt.K_STRUCTURAL), (foam.shear, lt.K_SHEAR)):
+        if not len(pairs):
+            continue
+        pairs = np.asarray(pairs)
+        lengths = [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
+        owner = foam.block[pairs[:, 0]]
+        stiffness = (k * foam.stiffness[owner]).tolist()
+        damping = (lt.SPRING_DAMPING * foam.damping[owner]).tolist()
+        parts += [pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length, ks, cs)
+                  for (i, j), length, ks, cs in zip(pairs.tolist(), lengths, stiffness, damping)]
+    space.add(*parts)
+    robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+    robot.position = (float(start[0]), float(start[1]))
+    robot.angle = float(start[2])
+    space.add(robot)
+    for piece in self.pieces:
+        shape = pymunk.Poly(robot, [tuple(map(float, v)) for v in piece])
+        shape.filter = pymunk.ShapeFilter(categories=pf._ROBOT, mask=pf._CONTACT)
+        shape.friction = 1.0
+        shape.elasticity = 0.0
+        space.add(shape)
+    self.space, self.robot, self.bodies = space, robot, bodies
+    self.index = {body.id: i for i, body in enumerate(bodies)}
+    self.ids = None
+    self.buffer = pymunk.batch.Buffer()
+    if s.sleeping:
+        for sl in foam.slices:
+            members = bodies[sl]
+            if members:
+                members[0].sleep()
+                for m in members[1:]:
+                    m.sleep_with_group(members[0])
+    return self._settle() * self.dt
+
+
+def _pushes(backend, plan, seed):
+    """Particle positions and reached poses along the quick scenario's planned path."""
+    backend.reset(seed)
+    out = [backend._engine.positions().tobytes()]
+    for state in plan.states[1:]:
+        out.append(backend.move_to(state).tobytes())
+        out.append(backend._engine.positions().tobytes())
+    return out
+
+
+def test_the_chipmunk_built_springs_simulate_as_pymunk_objects_do(monkeypatch):
+    """Bit for bit: the foam built with springs made in chipmunk directly (``Springs``)
+    moves as the build with a ``pymunk.DampedSpring`` per spring did, along the quick
+    scenario's planned path (contacts, sleeping, the glue); a second reset is the first."""
+    from grc.backends import make_backend
+    from grc.backends.sim import pymunk_foam
+
+    scenario, plan = _quick()
+    backend = make_backend("sim", scenario)
+    fast = _pushes(backend, plan, 3)
+    again = _pushes(backend, plan, 3)  # the old space and springs go as the new ones come
+    n_springs = len(backend._engine.springs)
+    backend.close()
+    monkeypatch.setattr(pymunk_foam.PymunkFoam, "reset", _reference_reset)
+    backend = make_backend("sim", scenario)
+    reference = _pushes(backend, plan, 3)
+    assert n_springs == len(backend._engine.space.constraints) > 0
+    backend.close()
+    assert fast == reference and again == reference
+    assert len(set(reference[0::2])) > 3  # the foam did move
+
+
+def test_springs_leave_the_space_before_it_goes():
+    """Deleting a ``Springs`` takes its springs out of the space (which it keeps alive),
+    so neither the space's free nor a body's meets a spring that is gone."""
+    import gc
+
+    import pymunk
+
+    from grc.backends.sim.pymunk_foam import Springs, _ffi, _lib
+
+    def in_space(space):
+        found = []
+        _lib.cpSpaceEachConstraint(space._space, _lib.ext_cpSpaceConstraintIteratorFunc, _ffi.new_handle(found))
+        return len(found)
+
+    space = pymunk.Space()
+    bodies = [pymunk.Body(1.0, float("inf")) for _ in range(3)]
+    space.add(*bodies)
+    springs = Springs(space, [*bodies, space.static_body])
+    springs.add([0, 1, 2], [1, 2, -1], [(0.0, 0.0), (0.0, 0.0), (5.0, 5.0)], [1.0, 1.0, 0.0], [1.0] * 3, [0.1] * 3)
+    assert in_space(space) == len(springs) == 3
+    for _ in range(3):
+        space.step(0.01)
+    assert bodies[2].position != (0.0, 0.0)  # the anchor spring pulled it
+    del springs
+    gc.collect()
+    assert in_space(space) == 0
+    space.step(0.01)  # nothing dangles
+    del space, bodies
+    gc.collect()

@@ -16,10 +16,13 @@ beyond 2 cm).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 import pymunk.batch
+# chipmunk's own functions, as pymunk calls them (for the springs: see ``Springs``)
+from pymunk._chipmunk_cffi import ffi as _ffi, lib as _lib
 
 from grc.backends.sim.lattice import (
     ANCHOR_DAMPING_PER_MM2,
@@ -62,7 +65,12 @@ class PymunkFoam:
 
     def reset(self, start: np.ndarray) -> float:
         """Build the space at rest with the robot at ``start`` (mm, mm, rad); settle.
-        Returns the simulated time spent, s."""
+        Returns the simulated time spent, s.
+
+        The numbers come from the foam's ``BuildPlan`` (made once per foam), the springs
+        are made in chipmunk directly (``Springs``): the C calls of a build with a pymunk
+        object each, in the same order, so the space is the same to the bit
+        (tests/test_speed.py builds both), in half the time."""
         s, foam = self.s, self.foam
         space = pymunk.Space()  # single-threaded: Space(threaded=True) is not deterministic
         space.iterations = s.iterations
@@ -71,12 +79,11 @@ class PymunkFoam:
         if s.sleeping:
             space.sleep_time_threshold = s.sleep_time
             space.idle_speed_threshold = s.settle_speed * MM_PER_M
-        area = self.spacing**2
-        mass = MASS_PER_MM2 * area
+        plan = _build_plan(foam, self.spacing)
         particle_filter = pymunk.ShapeFilter(categories=_CONTACT, mask=_ROBOT)
-        bodies, parts = [], []  # one space.add at the end, in the order the loop made them
-        for x, y in foam.rest.tolist():
-            body = pymunk.Body(mass, math.inf)  # particles never spin
+        bodies, parts = [], []  # one space.add, in the order the loop made them
+        for x, y in plan.positions:
+            body = pymunk.Body(plan.mass, math.inf)  # particles never spin
             body.position = (x, y)
             shape = pymunk.Circle(body, self.radius)
             shape.filter = particle_filter
@@ -84,24 +91,12 @@ class PymunkFoam:
             shape.elasticity = 0.0
             parts += (body, shape)
             bodies.append(body)
-        k_anchor = (ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
-        c_anchor = (ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
         static = space.static_body
-        parts += [pymunk.DampedSpring(body, static, (0, 0), rest, 0.0, k, c)
-                  for body, rest, k, c in zip(bodies, map(tuple, foam.rest.tolist()), k_anchor, c_anchor)]
-        for pairs, k in ((foam.structural, K_STRUCTURAL), (foam.shear, K_SHEAR)):
-            if not len(pairs):
-                continue
-            pairs = np.asarray(pairs)
-            # One norm per pair, as before: the vectorised norm rounds differently (the 1-D
-            # norm is a BLAS dot), and rest lengths an ulp off would change every log.
-            lengths = [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
-            owner = foam.block[pairs[:, 0]]
-            stiffness = (k * foam.stiffness[owner]).tolist()
-            damping = (SPRING_DAMPING * foam.damping[owner]).tolist()
-            parts += [pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length, ks, cs)
-                      for (i, j), length, ks, cs in zip(pairs.tolist(), lengths, stiffness, damping)]
-        space.add(*parts)
+        space.add(*parts)  # pymunk adds every body, then every shape, in order
+        # The springs after the shapes, in the order pymunk's add gave them: anchors,
+        # structural, shear (the C calls of the pymunk build, in its order).
+        springs = self.springs = Springs(space, [*bodies, static])
+        springs.add(plan.spring_a, plan.spring_b, plan.anchors, plan.rest_length, plan.stiffness, plan.damping)
         robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         robot.position = (float(start[0]), float(start[1]))
         robot.angle = float(start[2])
@@ -367,3 +362,110 @@ def reseat_moves(rest: np.ndarray, pos: np.ndarray, body: np.ndarray, radius: fl
 
 
 _reseat_kernel = compiled(reseat_moves)  # the glue, compiled on first use
+
+
+# ---------------------------------------------------------------------- the build
+
+
+@dataclass(frozen=True, eq=False)
+class BuildPlan:
+    """What ``PymunkFoam.reset`` builds, as plain Python numbers in build order: the
+    particles, then one entry per damped spring (anchors to the static body, structural,
+    shear). The same for every reset of a foam, so it is made once per foam."""
+
+    mass: float  # every particle's, kg-like units of the lattice (``MASS_PER_MM2`` x cell)
+    positions: list[tuple[float, float]]  # rest positions, mm
+    spring_a: list[int]  # first body of each spring: particle index
+    spring_b: list[int]  # second body: a particle index, or -1 for the static body
+    anchors: list[tuple[float, float]]  # the spring's anchor on its second body, mm
+    rest_length: list[float]  # mm
+    stiffness: list[float]
+    damping: list[float]
+
+
+_PLANS: dict[int, tuple[Foam, float, BuildPlan]] = {}  # by id(foam); the foam is kept alive
+
+
+def _build_plan(foam: Foam, spacing: float) -> BuildPlan:
+    """``foam``'s ``BuildPlan`` at lattice ``spacing`` (mm), made at its first reset.
+
+    A backend builds its foam once and resets it once per execution; the numbers here
+    (a rest length per pair by ``np.linalg.norm``, the per-block stiffness) are the
+    same every time, so they are computed once (~10 ms a reset)."""
+    found = _PLANS.get(id(foam))
+    if found is not None and found[0] is foam and found[1] == spacing:
+        return found[2]
+    area = spacing**2
+    rest = foam.rest.tolist()
+    a, b, anchors, lengths, stiffness, damping = [], [], [], [], [], []
+    n = len(rest)
+    a += range(n)
+    b += [-1] * n
+    anchors += map(tuple, rest)
+    lengths += [0.0] * n
+    stiffness += (ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
+    damping += (ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
+    for pairs, k in ((foam.structural, K_STRUCTURAL), (foam.shear, K_SHEAR)):
+        if not len(pairs):
+            continue
+        pairs = np.asarray(pairs)
+        # One norm per pair, as before: the vectorised norm rounds differently (the 1-D
+        # norm is a BLAS dot), and rest lengths an ulp off would change every log.
+        lengths += [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
+        owner = foam.block[pairs[:, 0]]
+        stiffness += (k * foam.stiffness[owner]).tolist()
+        damping += (SPRING_DAMPING * foam.damping[owner]).tolist()
+        a += pairs[:, 0].tolist()
+        b += pairs[:, 1].tolist()
+        anchors += [(0.0, 0.0)] * len(pairs)
+    plan = BuildPlan(MASS_PER_MM2 * area, [tuple(p) for p in rest], a, b, anchors, lengths, stiffness, damping)
+    _PLANS.clear()  # one foam at a time is the common case; keep the newest
+    _PLANS[id(foam)] = (foam, spacing, plan)
+    return plan
+
+
+class Springs:
+    """Damped springs made in chipmunk directly (``cpDampedSpringNew``,
+    ``cpSpaceAddConstraint``: the calls ``pymunk.DampedSpring`` and ``Space.add`` make),
+    without a pymunk object each: the foam's ~3,400 springs are never read back, and
+    their Python wrappers were most of a reset's cost (and of freeing the space).
+
+    It holds the space and the bodies, so both outlive the springs: on deletion each
+    spring leaves the space, then is freed (pymunk's own free would look through the
+    space's constraints and the bodies' for pymunk objects otherwise).
+
+    Parameters
+    ----------
+    space : pymunk.Space
+    bodies : list of pymunk.Body
+        The bodies springs connect, by index (``add``'s ``a`` and ``b``; -1 is the last).
+    """
+
+    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]):
+        self.space, self.bodies = space, bodies
+        self._pointers: list = []
+
+    def add(self, a: list[int], b: list[int], anchors: list[tuple[float, float]], rest_length: list[float],
+            stiffness: list[float], damping: list[float]) -> None:
+        """Add springs ``a[i]``-``b[i]`` (indices into ``bodies``), anchored at the first
+        body's centre and at ``anchors[i]`` on the second (mm), in order."""
+        new, add = _lib.cpDampedSpringNew, _lib.cpSpaceAddConstraint
+        cp_space = self.space._space
+        ptr = [body._body for body in self.bodies]
+        origin = (0.0, 0.0)
+        for i, j, anchor, length, k, c in zip(a, b, anchors, rest_length, stiffness, damping):
+            spring = new(ptr[i], ptr[j], origin, anchor, length, k, c)
+            add(cp_space, spring)
+            self._pointers.append(spring)
+
+    def __len__(self) -> int:
+        return len(self._pointers)
+
+    def __del__(self) -> None:
+        null = _ffi.NULL
+        for spring in self._pointers:
+            cp_space = _lib.cpConstraintGetSpace(spring)
+            if cp_space != null:
+                _lib.cpSpaceRemoveConstraint(cp_space, spring)
+            _lib.cpConstraintFree(spring)
+        self._pointers = []
