@@ -10,6 +10,11 @@ the ratio of the totals. Timings are reported, never asserted.
 
     python bench/bench_execution.py --grc /tmp/old/bin/grc --grc grc --runs 3 --controller grc-one-step
     python bench/bench_execution.py --grc grc --runs 3 --set backend.sim.model=xpbd
+    python bench/bench_execution.py --grc grc --variant perception.observe_margin=0.04
+
+``--variant KEY=VALUE`` (repeatable) also runs every version with that one override, in
+the same alternation: a setting that changes results (a distribution-level speed-up)
+timed side by side against the defaults.
 """
 
 from __future__ import annotations
@@ -57,25 +62,30 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2, help="alternations between the versions")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a scenario override for every version (needs a grc with --set)")
+    ap.add_argument("--variant", action="append", default=[], metavar="KEY=VALUE",
+                    help="also run every version with this one override (repeatable)")
     args = ap.parse_args()
-    results: dict[str, list[dict[str, float]]] = {g: [] for g in args.grc}
+    configs = [(grc, extra) for grc in args.grc for extra in ([], *([v] for v in args.variant))]
+    label = lambda grc, extra: grc[-40:] + "".join(f" [{e}]" for e in extra)  # noqa: E731
+    results: dict[str, list[dict[str, float]]] = {label(*c): [] for c in configs}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
-            for i, grc in enumerate(args.grc):
+            for i, (grc, extra) in enumerate(configs):
                 out = Path(tmp) / f"v{i}-r{r}"
-                run_once(grc, args.scenario, args.controller, args.runs, out, args.set)
-                results[grc] += timings(out)
+                run_once(grc, args.scenario, args.controller, args.runs, out, [*args.set, *extra])
+                results[label(grc, extra)] += timings(out)
     totals = {}
+    width = max(40, *map(len, results))
     print(f"{args.scenario} / {args.controller}: seconds per execution (mean of {args.runs} x {args.rounds})")
-    print(f"{'grc':<40}" + "".join(f"{p:>11}" for p in (*PARTS, "sum", "wall")))
-    for grc, rows in results.items():
+    print(f"{'grc':<{width}}" + "".join(f"{p:>11}" for p in (*PARTS, "sum", "wall")))
+    for name, rows in results.items():
         mean = {p: sum(r.get(p, 0.0) for r in rows) / len(rows) for p in (*PARTS, "wall_s")}
-        totals[grc] = sum(mean[p] for p in PARTS)
-        print(f"{grc[-40:]:<40}" + "".join(f"{mean[p]:>11.3f}" for p in PARTS)
-              + f"{totals[grc]:>11.3f}{mean['wall_s']:>11.3f}")
-    first = args.grc[0]
-    for grc in args.grc[1:]:
-        print(f"speed-up of {grc} over {first}: {totals[first] / totals[grc]:.2f}x (sum of parts)")
+        totals[name] = sum(mean[p] for p in PARTS)
+        print(f"{name:<{width}}" + "".join(f"{mean[p]:>11.3f}" for p in PARTS)
+              + f"{totals[name]:>11.3f}{mean['wall_s']:>11.3f}")
+    first, *others = results
+    for name in others:
+        print(f"speed-up of {name} over {first}: {totals[first] / totals[name]:.2f}x (sum of parts)")
 
 
 if __name__ == "__main__":
