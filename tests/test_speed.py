@@ -90,6 +90,7 @@ def _execute(scenario, plan, spec, seed):
 
 
 def test_executions_are_the_same_with_and_without_the_caches(monkeypatch):
+    from grc.backends.sim import backend as sim_backend
     from grc.backends.sim import camera
     from grc.run import loop
 
@@ -100,6 +101,7 @@ def test_executions_are_the_same_with_and_without_the_caches(monkeypatch):
     assert (loop.CALIBRATIONS.hits, loop.CALIBRATIONS.misses) == (1, 1)  # the second controller hit
     monkeypatch.setattr(loop, "CALIBRATIONS", loop.CalibrationCache(size=0))
     monkeypatch.setattr(camera, "NOISE_BANKS", camera.NoiseBanks(size=0))
+    monkeypatch.setattr(sim_backend, "FOAMS", sim_backend.FoamCache(size=0))
     fresh = [_execute(scenario, plan, spec, 7) for spec in specs]
     assert cached == fresh
 
@@ -452,3 +454,42 @@ def test_springs_leave_the_space_before_it_goes():
     space.step(0.01)  # nothing dangles
     del space, bodies
     gc.collect()
+
+
+def test_a_cached_foam_is_the_built_one_read_only_and_only_for_equal_inputs():
+    import pytest
+
+    from grc.backends.sim.backend import FoamCache
+    from grc.backends.sim.lattice import build_foam
+    scenario, _ = _quick()
+    world = scenario.real
+    cache = FoamCache(size=2)
+    foam = cache.get(world, 10.0, 2.5)
+    assert cache.get(pickle_copy(world), 10.0, 2.5) is foam and (cache.hits, cache.misses) == (1, 1)
+    fresh = build_foam(world, 10.0, 2.5)
+    for f in dataclasses.fields(fresh):
+        got, want = getattr(foam, f.name), getattr(fresh, f.name)
+        for g, w in zip(got, want) if isinstance(want, tuple) else [(got, want)]:
+            if isinstance(w, np.ndarray):
+                assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
+            else:
+                assert g == w
+    with pytest.raises(ValueError):
+        foam.rest[0, 0] = 1.0  # shared between backends: nobody writes
+    with pytest.raises(ValueError):
+        foam.outline_w[0][0, 0] = 1.0
+    assert cache.get(world, 7.5, 2.5) is not foam  # another spacing
+    assert cache.get(world, 10.0, 2.0) is not foam  # another radius
+    first = world.deformable_blocks()[0]
+    shifted = dataclasses.replace(first, polygon=np.asarray(first.polygon) + [0.001, 0.0])
+    moved = world.with_blocks([shifted if b is first else b for b in world.blocks])
+    other = cache.get(moved, 10.0, 2.5)
+    assert other is not foam and not np.array_equal(other.rest, foam.rest)
+    assert cache.misses == 4 and len(cache._foams) == 2  # the oldest were evicted
+
+
+def pickle_copy(value):
+    """An equal object that is not the same one."""
+    import pickle
+
+    return pickle.loads(pickle.dumps(value))

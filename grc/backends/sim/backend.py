@@ -57,7 +57,9 @@ the undeformed block's outline (at most half the block's thickness);
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import pickle
+from collections import OrderedDict
+from dataclasses import dataclass, fields
 from typing import Any, Callable
 
 import numpy as np
@@ -100,6 +102,51 @@ def convex_pieces(polygon) -> list[np.ndarray]:
     """
     poly = counter_clockwise(np.asarray(polygon, dtype=float))
     return merge_convex(poly, [tuple(t) for t in triangulate(poly)])
+
+
+# --------------------------------------------------------------------------------------
+# The lattice, built once per world in a process
+
+
+class FoamCache:
+    """Lattices (``lattice.build_foam``) by the world and sizes they are built from: the
+    newest ``size`` of them.
+
+    Every execution makes its own backend, and building the paper's lattice is ~16 ms
+    of each; the key is the pickled world (every field of it) with the spacing and
+    radius, so a hit is the foam ``build_foam`` would build. Its arrays are made
+    read-only, so no backend can change another's.
+    """
+
+    def __init__(self, size: int = 4):
+        self.size = size
+        self._foams: OrderedDict[bytes, Foam] = OrderedDict()
+        self.hits = self.misses = 0
+
+    def get(self, world, spacing_mm: float, radius_mm: float) -> Foam:
+        """``build_foam(world, spacing_mm, radius_mm)``, reused while the inputs are equal."""
+        key = pickle.dumps((world, float(spacing_mm), float(radius_mm)), protocol=pickle.HIGHEST_PROTOCOL)
+        found = self._foams.get(key)
+        if found is not None:
+            self._foams.move_to_end(key)
+            self.hits += 1
+            return found
+        self.misses += 1
+        foam = build_foam(world, spacing_mm, radius_mm)
+        for f in fields(foam):
+            value = getattr(foam, f.name)
+            for array in value if isinstance(value, tuple) else (value,):
+                if isinstance(array, np.ndarray):
+                    array.flags.writeable = False
+        if self.size > 0:
+            self._foams[key] = foam
+            while len(self._foams) > self.size:
+                self._foams.popitem(last=False)
+        return foam
+
+
+# This process's lattices (each process of a pool has its own).
+FOAMS = FoamCache()
 
 
 # --------------------------------------------------------------------------------------
@@ -203,7 +250,7 @@ class SimBackend:
         world, camera = scenario.real, scenario.camera
         self.calibration = Calibration.scaled(camera.px_per_mm * MM_PER_M, (world.width, world.height))
         spacing, radius = s.spacing * MM_PER_M, s.radius * MM_PER_M
-        foam = self._foam = build_foam(world, spacing, radius)
+        foam = self._foam = FOAMS.get(world, spacing, radius)
         self.dt = s.step(
             float(foam.stiffness.max()) if len(foam.stiffness) else 1.0,
             float(foam.damping.max()) if len(foam.damping) else 1.0,
