@@ -5,9 +5,11 @@ ones."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings as hsettings, strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -379,7 +381,7 @@ def _reference_reset(self, start):
         shape.friction = 1.0
         shape.elasticity = 0.0
         space.add(shape)
-    self.space, self.robot, self.bodies = space, robot, bodies
+    self.space, self.robot, self.particles = space, robot, _PymunkParticles(bodies, space)
     self.index = {body.id: i for i, body in enumerate(bodies)}
     self.ids = None
     self.buffer = pymunk.batch.Buffer()
@@ -393,6 +395,22 @@ def _reference_reset(self, start):
     return self._settle() * self.dt
 
 
+class _PymunkParticles:
+    """``Particles``' interface over pymunk bodies (the reference build's glue, as it was)."""
+
+    def __init__(self, bodies, space):
+        self.bodies, self.springs = bodies, len(space.constraints)
+
+    def __len__(self):
+        return len(self.bodies)
+
+    def place(self, which, where):
+        for i, p in zip(which, where):
+            b = self.bodies[i]
+            b.position = (p[0], p[1])
+            b.velocity = (0.0, 0.0)
+
+
 def _pushes(backend, plan, seed):
     """Particle positions and reached poses along the quick scenario's planned path."""
     backend.reset(seed)
@@ -403,56 +421,72 @@ def _pushes(backend, plan, seed):
     return out
 
 
-def test_the_chipmunk_built_springs_simulate_as_pymunk_objects_do(monkeypatch):
-    """Bit for bit: the foam built with springs made in chipmunk directly (``Springs``)
-    moves as the build with a ``pymunk.DampedSpring`` per spring did, along the quick
-    scenario's planned path (contacts, sleeping, the glue); a second reset is the first."""
-    from grc.backends import make_backend
+@pytest.mark.parametrize("name", ["quick", "paper"])
+def test_the_chipmunk_built_foam_simulates_as_pymunk_objects_do(monkeypatch, name):
+    """Bit for bit: the foam built in chipmunk directly (``Particles``) moves as the build
+    with a pymunk object per body, circle and spring did, along the scenario's planned
+    path (contacts, sleeping, the glue); a second reset is the first. The paper path's
+    deep passage 3 is where the order of the build shows: adding the circles in reverse
+    changes the particles from state ~100 on (the quick path does not see it)."""
+    from grc.backends import load_scenario, make_backend
     from grc.backends.sim import pymunk_foam
+    from grc.plan import plan_scenario
 
-    scenario, plan = _quick()
+    scenario = load_scenario(str(Path(QUICK).with_name(f"{name}.yaml")))
+    plan = plan_scenario(scenario)
     backend = make_backend("sim", scenario)
     fast = _pushes(backend, plan, 3)
-    again = _pushes(backend, plan, 3)  # the old space and springs go as the new ones come
-    n_springs = len(backend._engine.springs)
+    again = _pushes(backend, plan, 3) if name == "quick" else fast  # the old space goes as the new one comes
+    n_springs = backend._engine.particles.springs
     backend.close()
     monkeypatch.setattr(pymunk_foam.PymunkFoam, "reset", _reference_reset)
     backend = make_backend("sim", scenario)
     reference = _pushes(backend, plan, 3)
-    assert n_springs == len(backend._engine.space.constraints) > 0
+    assert n_springs == backend._engine.particles.springs > 0
     backend.close()
     assert fast == reference and again == reference
     assert len(set(reference[0::2])) > 3  # the foam did move
 
 
-def test_springs_leave_the_space_before_it_goes():
-    """Deleting a ``Springs`` takes its springs out of the space (which it keeps alive),
-    so neither the space's free nor a body's meets a spring that is gone."""
+def test_particles_leave_the_space_before_it_goes():
+    """Deleting ``Particles`` takes its springs, circles and bodies out of the space
+    (which it keeps alive), then frees them: the space steps on, empty, and its own
+    free meets nothing that is gone."""
     import gc
 
     import pymunk
 
-    from grc.backends.sim.pymunk_foam import Springs, _ffi, _lib
+    from grc.backends.sim.pymunk_foam import BuildPlan, Particles, _ffi, _lib
 
-    def in_space(space):
+    def count(each, callback, space):
         found = []
-        _lib.cpSpaceEachConstraint(space._space, _lib.ext_cpSpaceConstraintIteratorFunc, _ffi.new_handle(found))
+        each(space._space, callback, _ffi.new_handle(found))
         return len(found)
 
+    def contents(space):
+        return (count(_lib.cpSpaceEachBody, _lib.ext_cpSpaceBodyIteratorFunc, space),
+                count(_lib.cpSpaceEachShape, _lib.ext_cpSpaceShapeIteratorFunc, space),
+                count(_lib.cpSpaceEachConstraint, _lib.ext_cpSpaceConstraintIteratorFunc, space))
+
     space = pymunk.Space()
-    bodies = [pymunk.Body(1.0, float("inf")) for _ in range(3)]
-    space.add(*bodies)
-    springs = Springs(space, [*bodies, space.static_body])
-    springs.add([0, 1, 2], [1, 2, -1], [(0.0, 0.0), (0.0, 0.0), (5.0, 5.0)], [1.0, 1.0, 0.0], [1.0] * 3, [0.1] * 3)
-    assert in_space(space) == len(springs) == 3
+    plan = BuildPlan(1.0, [(0.0, 0.0), (3.0, 0.0), (0.0, 3.0)], [0, 1, 2], [1, 2, -1],
+                     [(0.0, 0.0), (0.0, 0.0), (5.0, 5.0)], [1.0, 1.0, 0.0], [1.0] * 3, [0.1] * 3)
+    particles = Particles(space, plan, 0.5, pymunk.ShapeFilter(), 0.5)
+    assert len(particles) == 3 and particles.springs == 3
+    assert contents(space)[1:] == (3, 3)
     for _ in range(3):
         space.step(0.01)
-    assert bodies[2].position != (0.0, 0.0)  # the anchor spring pulled it
-    del springs
+    buf = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID | pymunk.batch.BodyFields.POSITION, buf)
+    ids = sorted(memoryview(buf.int_buf()).cast("P").tolist())
+    assert [i for i in ids if i <= 3] == [1, 2, 3] == list(particles.ids())  # index + 1 (and the static body)
+    particles.place([2], [[7.0, 8.0]])
+    space.step(0.01)
+    del particles
     gc.collect()
-    assert in_space(space) == 0
+    assert contents(space)[1:] == (0, 0) and contents(space)[0] <= 1
     space.step(0.01)  # nothing dangles
-    del space, bodies
+    del space
     gc.collect()
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 import pymunk.batch
-# chipmunk's own functions, as pymunk calls them (for the springs: see ``Springs``)
+# chipmunk's own functions, as pymunk calls them (for the foam: see ``Particles``)
 from pymunk._chipmunk_cffi import ffi as _ffi, lib as _lib
 
 from grc.backends.sim.lattice import (
@@ -67,10 +67,10 @@ class PymunkFoam:
         """Build the space at rest with the robot at ``start`` (mm, mm, rad); settle.
         Returns the simulated time spent, s.
 
-        The numbers come from the foam's ``BuildPlan`` (made once per foam), the springs
-        are made in chipmunk directly (``Springs``): the C calls of a build with a pymunk
-        object each, in the same order, so the space is the same to the bit
-        (tests/test_speed.py builds both), in half the time."""
+        The numbers come from the foam's ``BuildPlan`` (made once per foam), the foam's
+        bodies, circles and springs are made in chipmunk directly (``Particles``): the C
+        calls of a build with a pymunk object each, in the same order, so the space is
+        the same to the bit (tests/test_speed.py builds both), in a third of the time."""
         s, foam = self.s, self.foam
         space = pymunk.Space()  # single-threaded: Space(threaded=True) is not deterministic
         space.iterations = s.iterations
@@ -81,22 +81,9 @@ class PymunkFoam:
             space.idle_speed_threshold = s.settle_speed * MM_PER_M
         plan = _build_plan(foam, self.spacing)
         particle_filter = pymunk.ShapeFilter(categories=_CONTACT, mask=_ROBOT)
-        bodies, parts = [], []  # one space.add, in the order the loop made them
-        for x, y in plan.positions:
-            body = pymunk.Body(plan.mass, math.inf)  # particles never spin
-            body.position = (x, y)
-            shape = pymunk.Circle(body, self.radius)
-            shape.filter = particle_filter
-            shape.friction = s.friction
-            shape.elasticity = 0.0
-            parts += (body, shape)
-            bodies.append(body)
-        static = space.static_body
-        space.add(*parts)  # pymunk adds every body, then every shape, in order
-        # The springs after the shapes, in the order pymunk's add gave them: anchors,
-        # structural, shear (the C calls of the pymunk build, in its order).
-        springs = self.springs = Springs(space, [*bodies, static])
-        springs.add(plan.spring_a, plan.spring_b, plan.anchors, plan.rest_length, plan.stiffness, plan.damping)
+        # The particles, their circles and the springs in chipmunk directly (``Particles``):
+        # the C calls a pymunk object each made, in the order pymunk's add made them.
+        self.particles = Particles(space, plan, self.radius, particle_filter, s.friction)
         robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         robot.position = (float(start[0]), float(start[1]))
         robot.angle = float(start[2])
@@ -107,18 +94,14 @@ class PymunkFoam:
             shape.friction = 1.0  # the pair's friction is the product: settings.friction
             shape.elasticity = 0.0
             space.add(shape)
-        self.space, self.robot, self.bodies = space, robot, bodies
-        self.index = {body.id: i for i, body in enumerate(bodies)}
+        self.space, self.robot = space, robot
+        self.index = {body_id: i for i, body_id in enumerate(self.particles.ids())}
         self.ids: tuple[bytes, np.ndarray] | None = None
         self.buffer = pymunk.batch.Buffer()
         if s.sleeping:
             # Every block starts asleep, one sleep group per block; contact wakes it.
             for sl in foam.slices:
-                members = bodies[sl]
-                if members:
-                    members[0].sleep()
-                    for m in members[1:]:
-                        m.sleep_with_group(members[0])
+                self.particles.sleep(sl)
         return self._settle() * self.dt
 
     # ---------------------------------------------------------------- state
@@ -137,11 +120,12 @@ class PymunkFoam:
         xy = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 2)
         if self.ids is None or self.ids[0] != ids:  # the order changes when blocks sleep or wake
             order = memoryview(buf.int_buf()).cast("P").tolist()
+            n = len(self.particles)
             rows = np.array([self.index.get(i, -1) for i in order], dtype=np.int64)
             mine = np.flatnonzero(rows >= 0)
-            if len(mine) != len(self.bodies):
-                raise BackendError(f"the space holds {len(mine)} of the {len(self.bodies)} foam particles")
-            take = np.empty(len(self.bodies), dtype=np.int64)
+            if len(mine) != n:
+                raise BackendError(f"the space holds {len(mine)} of the {n} foam particles")
+            take = np.empty(n, dtype=np.int64)
             take[rows[mine]] = mine  # lattice index -> row of the batch buffer
             self.ids = (ids, take)
         return xy[self.ids[1]]
@@ -224,10 +208,7 @@ class PymunkFoam:
         """
         body = transform_points(self.pose(), self.body)
         which, where = _reseat_kernel()(self.foam.rest, self.positions(), body, self.radius, 0.5 * self.spacing)
-        for i, p in zip(which.tolist(), where.tolist()):
-            b = self.bodies[i]
-            b.position = (p[0], p[1])
-            b.velocity = (0.0, 0.0)
+        self.particles.place(which.tolist(), where.tolist())
         return len(which)
 
     # ---------------------------------------------------------------- guards
@@ -424,48 +405,108 @@ def _build_plan(foam: Foam, spacing: float) -> BuildPlan:
     return plan
 
 
-class Springs:
-    """Damped springs made in chipmunk directly (``cpDampedSpringNew``,
-    ``cpSpaceAddConstraint``: the calls ``pymunk.DampedSpring`` and ``Space.add`` make),
-    without a pymunk object each: the foam's ~3,400 springs are never read back, and
-    their Python wrappers were most of a reset's cost (and of freeing the space).
+class Particles:
+    """The foam's particles, their contact circles and its damped springs, made in
+    chipmunk directly: the C calls a ``pymunk.Body``, ``pymunk.Circle`` and
+    ``pymunk.DampedSpring`` each made (``cpBodyNew``, ``cpCircleShapeNew``,
+    ``cpDampedSpringNew`` and their setters) and ``Space.add`` made, in the same order,
+    without a Python object each. The ~770 bodies, ~770 circles and ~3,400 springs of the
+    paper's foam are written a few hundred times a path and never read back one by one;
+    their wrappers were most of a reset's cost, and (reference cycles) of the garbage
+    collector's.
 
-    It holds the space and the bodies, so both outlive the springs: on deletion each
-    spring leaves the space, then is freed (pymunk's own free would look through the
-    space's constraints and the bodies' for pymunk objects otherwise).
+    A particle's body carries ``index + 1`` as its user data: the ``BODY_ID`` the batch
+    reads return (``PymunkFoam.positions``). It holds the space, so the space outlives
+    them: on deletion the springs, circles and bodies leave the space, then are freed
+    (pymunk's free of the space would otherwise meet them).
 
     Parameters
     ----------
     space : pymunk.Space
-    bodies : list of pymunk.Body
-        The bodies springs connect, by index (``add``'s ``a`` and ``b``; -1 is the last).
+    plan : BuildPlan
+    radius : float
+        Contact radius, mm.
+    shape_filter : pymunk.ShapeFilter
+    friction : float
     """
 
-    def __init__(self, space: pymunk.Space, bodies: list[pymunk.Body]):
-        self.space, self.bodies = space, bodies
-        self._pointers: list = []
-
-    def add(self, a: list[int], b: list[int], anchors: list[tuple[float, float]], rest_length: list[float],
-            stiffness: list[float], damping: list[float]) -> None:
-        """Add springs ``a[i]``-``b[i]`` (indices into ``bodies``), anchored at the first
-        body's centre and at ``anchors[i]`` on the second (mm), in order."""
-        new, add = _lib.cpDampedSpringNew, _lib.cpSpaceAddConstraint
-        cp_space = self.space._space
-        ptr = [body._body for body in self.bodies]
-        origin = (0.0, 0.0)
-        for i, j, anchor, length, k, c in zip(a, b, anchors, rest_length, stiffness, damping):
-            spring = new(ptr[i], ptr[j], origin, anchor, length, k, c)
+    def __init__(self, space: pymunk.Space, plan: BuildPlan, radius: float, shape_filter, friction: float):
+        self.space = space
+        self._bodies: list = []
+        self._shapes: list = []
+        self._springs: list = []
+        cp_space = space._space
+        body_new, set_data, set_position = _lib.cpBodyNew, _lib.cpBodySetUserData, _lib.cpBodySetPosition
+        circle_new, set_filter = _lib.cpCircleShapeNew, _lib.cpShapeSetFilter
+        set_friction, set_elasticity = _lib.cpShapeSetFriction, _lib.cpShapeSetElasticity
+        cast, origin = _ffi.cast, (0.0, 0.0)
+        for i, xy in enumerate(plan.positions):
+            body = body_new(plan.mass, math.inf)  # particles never spin
+            set_data(body, cast("void *", i + 1))
+            set_position(body, xy)
+            shape = circle_new(body, radius, origin)
+            set_filter(shape, shape_filter)
+            set_friction(shape, friction)
+            set_elasticity(shape, 0.0)
+            self._bodies.append(body)
+            self._shapes.append(shape)
+        static = space.static_body._body  # made (and added) before the particles are added
+        for body in self._bodies:
+            _lib.cpSpaceAddBody(cp_space, body)
+        for shape in self._shapes:
+            _lib.cpSpaceAddShape(cp_space, shape)
+        # The springs after the circles: anchors, structural, shear.
+        ends = [*self._bodies, static]  # index -1: the static body
+        spring_new, add = _lib.cpDampedSpringNew, _lib.cpSpaceAddConstraint
+        for i, j, anchor, length, k, c in zip(plan.spring_a, plan.spring_b, plan.anchors, plan.rest_length,
+                                              plan.stiffness, plan.damping):
+            spring = spring_new(ends[i], ends[j], origin, anchor, length, k, c)
             add(cp_space, spring)
-            self._pointers.append(spring)
+            self._springs.append(spring)
 
     def __len__(self) -> int:
-        return len(self._pointers)
+        return len(self._bodies)
+
+    @property
+    def springs(self) -> int:
+        """How many springs."""
+        return len(self._springs)
+
+    def ids(self) -> range:
+        """The particles' body ids, in lattice order (the batch reads' ``BODY_ID``)."""
+        return range(1, len(self._bodies) + 1)
+
+    def place(self, which: list[int], where: list[list[float]]) -> None:
+        """Put particles ``which`` at ``where`` (mm), at rest (a later entry wins)."""
+        bodies, set_position, set_velocity = self._bodies, _lib.cpBodySetPosition, _lib.cpBodySetVelocity
+        rest = (0.0, 0.0)
+        for i, p in zip(which, where):
+            set_position(bodies[i], (p[0], p[1]))
+            set_velocity(bodies[i], rest)
+
+    def sleep(self, members: slice) -> None:
+        """Put the particles ``members`` to sleep as one group (``Body.sleep_with_group``)."""
+        group = self._bodies[members]
+        if group:
+            _lib.cpBodySleep(group[0])
+            for body in group[1:]:
+                _lib.cpBodySleepWithGroup(body, group[0])
 
     def __del__(self) -> None:
-        null = _ffi.NULL
-        for spring in self._pointers:
-            cp_space = _lib.cpConstraintGetSpace(spring)
+        lib, null = _lib, _ffi.NULL
+        for spring in self._springs:
+            cp_space = lib.cpConstraintGetSpace(spring)
             if cp_space != null:
-                _lib.cpSpaceRemoveConstraint(cp_space, spring)
-            _lib.cpConstraintFree(spring)
-        self._pointers = []
+                lib.cpSpaceRemoveConstraint(cp_space, spring)
+            lib.cpConstraintFree(spring)
+        for shape in self._shapes:
+            cp_space = lib.cpShapeGetSpace(shape)
+            if cp_space != null:
+                lib.cpSpaceRemoveShape(cp_space, shape)
+            lib.cpShapeFree(shape)
+        for body in self._bodies:
+            cp_space = lib.cpBodyGetSpace(body)
+            if cp_space != null:
+                lib.cpSpaceRemoveBody(cp_space, body)
+            lib.cpBodyFree(body)
+        self._springs, self._shapes, self._bodies = [], [], []
