@@ -385,6 +385,7 @@ def _reference_reset(self, start):
     self.index = {body.id: i for i, body in enumerate(bodies)}
     self.ids = None
     self.buffer = pymunk.batch.Buffer()
+    self.speeds = pf.Speeds(space)  # the guard's reader (tested against the batch API below)
     if s.sleeping:
         for sl in foam.slices:
             members = bodies[sl]
@@ -527,3 +528,33 @@ def pickle_copy(value):
     import pickle
 
     return pickle.loads(pickle.dumps(value))
+
+
+@given(arrays(np.float64, st.integers(0, 40).map(lambda n: 2 * n),
+              elements=st.floats(allow_nan=True, allow_infinity=True, width=64)))
+def test_fastest_speed_is_the_guards_expression(v):
+    from grc.backends.sim.pymunk_foam import fastest_speed
+
+    want = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
+    got = fastest_speed(v)
+    assert (np.isnan(got) and np.isnan(want)) or got == want
+
+
+def test_the_speed_reader_reads_what_the_batch_api_reads():
+    import pymunk
+    import pymunk.batch
+
+    from grc.backends.sim.pymunk_foam import Speeds
+
+    space = pymunk.Space()
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        body = pymunk.Body(1.0, float("inf"))
+        body.velocity = tuple(rng.normal(0, 100, 2))
+        space.add(body)
+    speeds = Speeds(space)
+    for _ in range(3):  # reused: no stale values are kept
+        space.step(0.01)
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.VELOCITY, buf)
+        assert speeds.velocities().tobytes() == bytes(buf.float_buf()) and len(speeds.velocities()) == 100

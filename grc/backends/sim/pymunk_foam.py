@@ -98,6 +98,7 @@ class PymunkFoam:
         self.index = {body_id: i for i, body_id in enumerate(self.particles.ids())}
         self.ids: tuple[bytes, np.ndarray] | None = None
         self.buffer = pymunk.batch.Buffer()
+        self.speeds = Speeds(space)
         if s.sleeping:
             # Every block starts asleep, one sleep group per block; contact wakes it.
             for sl in foam.slices:
@@ -173,11 +174,7 @@ class PymunkFoam:
         self.space.step(self.dt)
         if not guard:
             return 0.0
-        buf = self.buffer
-        buf.clear()
-        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.VELOCITY, buf)
-        v = np.frombuffer(buf.float_buf(), dtype=np.float64)
-        speed = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
+        speed = self.speeds.fastest()
         if not speed < self.speed_limit:  # also catches NaN
             raise BackendError(
                 f"the simulation exploded: a body moved at {speed / MM_PER_M:.3g} m/s "
@@ -510,3 +507,44 @@ class Particles:
                 lib.cpSpaceRemoveBody(cp_space, body)
             lib.cpBodyFree(body)
         self._springs, self._shapes, self._bodies = [], [], []
+
+
+class Speeds:
+    """The fastest body's speed in a space (mm/s), read after each guarded step: one
+    batch read of every body's velocity (``pymunk.batch.get_space_bodies`` with
+    ``VELOCITY``, its C iterator called directly with a request made once), then
+    ``sqrt(max(vx^2 + vy^2))``: ~2.5 us a read less, ~3,000 reads a path."""
+
+    def __init__(self, space: pymunk.Space):
+        self._cp_space = space._space
+        self._buffer = pymunk.batch.Buffer()
+        self._request = _ffi.new("pmBatchedData *")
+        self._request.fields = pymunk.batch.BodyFields.VELOCITY.value
+        self._request.floatArray = self._buffer._float_arr
+        self._request.intArray = self._buffer._int_arr
+        self._iterator = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
+
+    def velocities(self) -> np.ndarray:
+        """Every body's ``(vx, vy)``, flat, in the space's body order (mm/s)."""
+        floats = self._buffer._float_arr
+        floats.num = self._buffer._int_arr.num = 0
+        _lib.cpSpaceEachBody(self._cp_space, self._iterator, self._request)
+        return np.frombuffer(_ffi.buffer(floats.arr, 8 * floats.num), dtype=np.float64)
+
+    def fastest(self) -> float:
+        """The largest speed, mm/s (NaN if a velocity is NaN; 0 without bodies)."""
+        return fastest_speed(self.velocities())
+
+
+def fastest_speed(v: np.ndarray) -> float:
+    """``float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2)))`` of flat ``(vx, vy)`` pairs
+    (0 when empty): the same operations (a square is one product, a square root is
+    correctly rounded either way) on one temporary fewer.
+
+    >>> fastest_speed(np.array([3.0, 4.0, 0.0, -1.0]))
+    5.0
+    """
+    if not len(v):
+        return 0.0
+    sq = v * v
+    return math.sqrt(float((sq[0::2] + sq[1::2]).max()))
