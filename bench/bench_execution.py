@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import subprocess
 import tempfile
-import time
 from pathlib import Path
 
 from mcap.reader import make_reader
@@ -44,12 +44,16 @@ def timings(logdir: Path) -> list[dict[str, float]]:
 
 
 def run_once(grc: str, scenario: str, controller: str, runs: int, out: Path, overrides: list[str]) -> float:
-    start = time.perf_counter()
+    """Run one experiment; return the CPU seconds (user + system) its process used, all
+    of it (start-up and planning too): on a shared machine CPU time moves less with the
+    load than wall time does."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     sets = [arg for kv in overrides for arg in ("--set", kv)]
     chosen = [] if controller == "all" else ["--controller", controller]
     subprocess.run([grc, "run", scenario, "--runs", str(runs), *chosen, "--workers", "1",
                     "--out", str(out), "--quiet", *sets], check=True, capture_output=True)
-    return time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def main() -> None:
@@ -68,24 +72,29 @@ def main() -> None:
     configs = [(grc, extra) for grc in args.grc for extra in ([], *([v] for v in args.variant))]
     label = lambda grc, extra: grc[-40:] + "".join(f" [{e}]" for e in extra)  # noqa: E731
     results: dict[str, list[dict[str, float]]] = {label(*c): [] for c in configs}
+    cpu: dict[str, float] = dict.fromkeys(results, 0.0)
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.rounds):
             for i, (grc, extra) in enumerate(configs):
                 out = Path(tmp) / f"v{i}-r{r}"
-                run_once(grc, args.scenario, args.controller, args.runs, out, [*args.set, *extra])
+                cpu[label(grc, extra)] += run_once(grc, args.scenario, args.controller, args.runs, out,
+                                                   [*args.set, *extra])
                 results[label(grc, extra)] += timings(out)
     totals = {}
     width = max(40, *map(len, results))
     print(f"{args.scenario} / {args.controller}: seconds per execution (mean of {args.runs} x {args.rounds})")
-    print(f"{'grc':<{width}}" + "".join(f"{p:>11}" for p in (*PARTS, "sum", "wall")))
+    print("(cpu: the whole grc process's CPU seconds per execution, start-up and planning included)")
+    print(f"{'grc':<{width}}" + "".join(f"{p:>11}" for p in (*PARTS, "sum", "wall", "cpu")))
     for name, rows in results.items():
         mean = {p: sum(r.get(p, 0.0) for r in rows) / len(rows) for p in (*PARTS, "wall_s")}
         totals[name] = sum(mean[p] for p in PARTS)
+        cpu[name] /= len(rows)
         print(f"{name:<{width}}" + "".join(f"{mean[p]:>11.3f}" for p in PARTS)
-              + f"{totals[name]:>11.3f}{mean['wall_s']:>11.3f}")
+              + f"{totals[name]:>11.3f}{mean['wall_s']:>11.3f}{cpu[name]:>11.3f}")
     first, *others = results
     for name in others:
-        print(f"speed-up of {name} over {first}: {totals[first] / totals[name]:.2f}x (sum of parts)")
+        print(f"speed-up of {name} over {first}: {totals[first] / totals[name]:.2f}x (sum of parts), "
+              f"{cpu[first] / cpu[name]:.2f}x (cpu)")
 
 
 if __name__ == "__main__":
