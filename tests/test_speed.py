@@ -535,8 +535,9 @@ def pickle_copy(value):
 def test_fastest_speed_is_the_guards_expression(v):
     from grc.backends.sim.pymunk_foam import fastest_speed
 
-    want = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
-    got = fastest_speed(v)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge speeds overflow to inf: still a speed
+        want = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
+        got = fastest_speed(v)
     assert (np.isnan(got) and np.isnan(want)) or got == want
 
 
