@@ -5,9 +5,11 @@ ones."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import cv2
 import numpy as np
+import pytest
 from hypothesis import given, settings as hsettings, strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -90,6 +92,7 @@ def _execute(scenario, plan, spec, seed):
 
 
 def test_executions_are_the_same_with_and_without_the_caches(monkeypatch):
+    from grc.backends.sim import backend as sim_backend
     from grc.backends.sim import camera
     from grc.run import loop
 
@@ -100,6 +103,7 @@ def test_executions_are_the_same_with_and_without_the_caches(monkeypatch):
     assert (loop.CALIBRATIONS.hits, loop.CALIBRATIONS.misses) == (1, 1)  # the second controller hit
     monkeypatch.setattr(loop, "CALIBRATIONS", loop.CalibrationCache(size=0))
     monkeypatch.setattr(camera, "NOISE_BANKS", camera.NoiseBanks(size=0))
+    monkeypatch.setattr(sim_backend, "FOAMS", sim_backend.FoamCache(size=0))
     fresh = [_execute(scenario, plan, spec, 7) for spec in specs]
     assert cached == fresh
 
@@ -316,3 +320,242 @@ def test_the_gradient_of_its_cropped_transforms_is_that_of_the_whole_window(
     assert got.vector.tobytes() == want.vector.tobytes()
     assert (got.active, got.points, got.max_depth, got.residual) == (want.active, want.points, want.max_depth,
                                                                      want.residual)
+
+
+# ---------------------------------------------------------------- the pymunk build
+
+
+def _reference_reset(self, start):
+    """``PymunkFoam.reset`` as it was: a pymunk object per spring, one ``space.add``."""
+    import math
+
+    import pymunk
+
+    from grc.backends.sim import lattice as lt
+    from grc.backends.sim import pymunk_foam as pf
+
+    s, foam = self.s, self.foam
+    space = pymunk.Space()
+    space.iterations = s.iterations
+    space.gravity = (0.0, 0.0)
+    space.damping = pf.SPACE_DAMPING
+    if s.sleeping:
+        space.sleep_time_threshold = s.sleep_time
+        space.idle_speed_threshold = s.settle_speed * lt.MM_PER_M
+    area = self.spacing**2
+    mass = lt.MASS_PER_MM2 * area
+    particle_filter = pymunk.ShapeFilter(categories=pf._CONTACT, mask=pf._ROBOT)
+    bodies, parts = [], []
+    for x, y in foam.rest.tolist():
+        body = pymunk.Body(mass, math.inf)
+        body.position = (x, y)
+        shape = pymunk.Circle(body, self.radius)
+        shape.filter = particle_filter
+        shape.friction = s.friction
+        shape.elasticity = 0.0
+        parts += (body, shape)
+        bodies.append(body)
+    k_anchor = (lt.ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
+    c_anchor = (lt.ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
+    static = space.static_body
+    parts += [pymunk.DampedSpring(body, static, (0, 0), rest, 0.0, k, c)
+              for body, rest, k, c in zip(bodies, map(tuple, foam.rest.tolist()), k_anchor, c_anchor)]
+    for pairs, k in ((foam.structural, lt.K_STRUCTURAL), (foam.shear, lt.K_SHEAR)):
+        if not len(pairs):
+            continue
+        pairs = np.asarray(pairs)
+        lengths = [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
+        owner = foam.block[pairs[:, 0]]
+        stiffness = (k * foam.stiffness[owner]).tolist()
+        damping = (lt.SPRING_DAMPING * foam.damping[owner]).tolist()
+        parts += [pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length, ks, cs)
+                  for (i, j), length, ks, cs in zip(pairs.tolist(), lengths, stiffness, damping)]
+    space.add(*parts)
+    robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+    robot.position = (float(start[0]), float(start[1]))
+    robot.angle = float(start[2])
+    space.add(robot)
+    for piece in self.pieces:
+        shape = pymunk.Poly(robot, [tuple(map(float, v)) for v in piece])
+        shape.filter = pymunk.ShapeFilter(categories=pf._ROBOT, mask=pf._CONTACT)
+        shape.friction = 1.0
+        shape.elasticity = 0.0
+        space.add(shape)
+    self.space, self.robot, self.particles = space, robot, _PymunkParticles(bodies, space)
+    self.index = {body.id: i for i, body in enumerate(bodies)}
+    self.ids = None
+    self.buffer = pymunk.batch.Buffer()
+    self.speeds = pf.Speeds(space)  # the guard's reader (tested against the batch API below)
+    if s.sleeping:
+        for sl in foam.slices:
+            members = bodies[sl]
+            if members:
+                members[0].sleep()
+                for m in members[1:]:
+                    m.sleep_with_group(members[0])
+    return self._settle() * self.dt
+
+
+class _PymunkParticles:
+    """``Particles``' interface over pymunk bodies (the reference build's glue, as it was)."""
+
+    def __init__(self, bodies, space):
+        self.bodies, self.springs = bodies, len(space.constraints)
+
+    def __len__(self):
+        return len(self.bodies)
+
+    def place(self, which, where):
+        for i, p in zip(which, where):
+            b = self.bodies[i]
+            b.position = (p[0], p[1])
+            b.velocity = (0.0, 0.0)
+
+
+def _pushes(backend, plan, seed):
+    """Particle positions and reached poses along the quick scenario's planned path."""
+    backend.reset(seed)
+    out = [backend._engine.positions().tobytes()]
+    for state in plan.states[1:]:
+        out.append(backend.move_to(state).tobytes())
+        out.append(backend._engine.positions().tobytes())
+    return out
+
+
+@pytest.mark.parametrize("name", ["quick", "paper"])
+def test_the_chipmunk_built_foam_simulates_as_pymunk_objects_do(monkeypatch, name):
+    """Bit for bit: the foam built in chipmunk directly (``Particles``) moves as the build
+    with a pymunk object per body, circle and spring did, along the scenario's planned
+    path (contacts, sleeping, the glue); a second reset is the first. The paper path's
+    deep passage 3 is where the order of the build shows: adding the circles in reverse
+    changes the particles from state ~100 on (the quick path does not see it)."""
+    from grc.backends import load_scenario, make_backend
+    from grc.backends.sim import pymunk_foam
+    from grc.plan import plan_scenario
+
+    scenario = load_scenario(str(Path(QUICK).with_name(f"{name}.yaml")))
+    plan = plan_scenario(scenario)
+    backend = make_backend("sim", scenario)
+    fast = _pushes(backend, plan, 3)
+    again = _pushes(backend, plan, 3) if name == "quick" else fast  # the old space goes as the new one comes
+    n_springs = backend._engine.particles.springs
+    backend.close()
+    monkeypatch.setattr(pymunk_foam.PymunkFoam, "reset", _reference_reset)
+    backend = make_backend("sim", scenario)
+    reference = _pushes(backend, plan, 3)
+    assert n_springs == backend._engine.particles.springs > 0
+    backend.close()
+    assert fast == reference and again == reference
+    assert len(set(reference[0::2])) > 3  # the foam did move
+
+
+def test_particles_leave_the_space_before_it_goes():
+    """Deleting ``Particles`` takes its springs, circles and bodies out of the space
+    (which it keeps alive), then frees them: the space steps on, empty, and its own
+    free meets nothing that is gone."""
+    import gc
+
+    import pymunk
+
+    from grc.backends.sim.pymunk_foam import BuildPlan, Particles, _ffi, _lib
+
+    def count(each, callback, space):
+        found = []
+        each(space._space, callback, _ffi.new_handle(found))
+        return len(found)
+
+    def contents(space):
+        return (count(_lib.cpSpaceEachBody, _lib.ext_cpSpaceBodyIteratorFunc, space),
+                count(_lib.cpSpaceEachShape, _lib.ext_cpSpaceShapeIteratorFunc, space),
+                count(_lib.cpSpaceEachConstraint, _lib.ext_cpSpaceConstraintIteratorFunc, space))
+
+    space = pymunk.Space()
+    plan = BuildPlan(1.0, [(0.0, 0.0), (3.0, 0.0), (0.0, 3.0)], [0, 1, 2], [1, 2, -1],
+                     [(0.0, 0.0), (0.0, 0.0), (5.0, 5.0)], [1.0, 1.0, 0.0], [1.0] * 3, [0.1] * 3)
+    particles = Particles(space, plan, 0.5, pymunk.ShapeFilter(), 0.5)
+    assert len(particles) == 3 and particles.springs == 3
+    assert contents(space)[1:] == (3, 3)
+    for _ in range(3):
+        space.step(0.01)
+    buf = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID | pymunk.batch.BodyFields.POSITION, buf)
+    ids = sorted(memoryview(buf.int_buf()).cast("P").tolist())
+    assert [i for i in ids if i <= 3] == [1, 2, 3] == list(particles.ids())  # index + 1 (and the static body)
+    particles.place([2], [[7.0, 8.0]])
+    space.step(0.01)
+    del particles
+    gc.collect()
+    assert contents(space)[1:] == (0, 0) and contents(space)[0] <= 1
+    space.step(0.01)  # nothing dangles
+    del space
+    gc.collect()
+
+
+def test_a_cached_foam_is_the_built_one_read_only_and_only_for_equal_inputs():
+    import pytest
+
+    from grc.backends.sim.backend import FoamCache
+    from grc.backends.sim.lattice import build_foam
+    scenario, _ = _quick()
+    world = scenario.real
+    cache = FoamCache(size=2)
+    foam = cache.get(world, 10.0, 2.5)
+    assert cache.get(pickle_copy(world), 10.0, 2.5) is foam and (cache.hits, cache.misses) == (1, 1)
+    fresh = build_foam(world, 10.0, 2.5)
+    for f in dataclasses.fields(fresh):
+        got, want = getattr(foam, f.name), getattr(fresh, f.name)
+        for g, w in zip(got, want) if isinstance(want, tuple) else [(got, want)]:
+            if isinstance(w, np.ndarray):
+                assert g.dtype == w.dtype and g.tobytes() == w.tobytes()
+            else:
+                assert g == w
+    with pytest.raises(ValueError):
+        foam.rest[0, 0] = 1.0  # shared between backends: nobody writes
+    with pytest.raises(ValueError):
+        foam.outline_w[0][0, 0] = 1.0
+    assert cache.get(world, 7.5, 2.5) is not foam  # another spacing
+    assert cache.get(world, 10.0, 2.0) is not foam  # another radius
+    first = world.deformable_blocks()[0]
+    shifted = dataclasses.replace(first, polygon=np.asarray(first.polygon) + [0.001, 0.0])
+    moved = world.with_blocks([shifted if b is first else b for b in world.blocks])
+    other = cache.get(moved, 10.0, 2.5)
+    assert other is not foam and not np.array_equal(other.rest, foam.rest)
+    assert cache.misses == 4 and len(cache._foams) == 2  # the oldest were evicted
+
+
+def pickle_copy(value):
+    """An equal object that is not the same one."""
+    import pickle
+
+    return pickle.loads(pickle.dumps(value))
+
+
+@given(arrays(np.float64, st.integers(0, 40).map(lambda n: 2 * n),
+              elements=st.floats(allow_nan=True, allow_infinity=True, width=64)))
+def test_fastest_speed_is_the_guards_expression(v):
+    from grc.backends.sim.pymunk_foam import fastest_speed
+
+    with np.errstate(over="ignore", invalid="ignore"):  # huge speeds overflow to inf: still a speed
+        want = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
+        got = fastest_speed(v)
+    assert (np.isnan(got) and np.isnan(want)) or got == want
+
+
+def test_the_speed_reader_reads_what_the_batch_api_reads():
+    import pymunk
+    import pymunk.batch
+
+    from grc.backends.sim.pymunk_foam import Speeds
+
+    space = pymunk.Space()
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        body = pymunk.Body(1.0, float("inf"))
+        body.velocity = tuple(rng.normal(0, 100, 2))
+        space.add(body)
+    speeds = Speeds(space)
+    for _ in range(3):  # reused: no stale values are kept
+        space.step(0.01)
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.VELOCITY, buf)
+        assert speeds.velocities().tobytes() == bytes(buf.float_buf()) and len(speeds.velocities()) == 100

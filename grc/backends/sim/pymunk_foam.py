@@ -16,10 +16,13 @@ beyond 2 cm).
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 import pymunk.batch
+# chipmunk's own functions, as pymunk calls them (for the foam: see ``Particles``)
+from pymunk._chipmunk_cffi import ffi as _ffi, lib as _lib
 
 from grc.backends.sim.lattice import (
     ANCHOR_DAMPING_PER_MM2,
@@ -62,7 +65,12 @@ class PymunkFoam:
 
     def reset(self, start: np.ndarray) -> float:
         """Build the space at rest with the robot at ``start`` (mm, mm, rad); settle.
-        Returns the simulated time spent, s."""
+        Returns the simulated time spent, s.
+
+        The numbers come from the foam's ``BuildPlan`` (made once per foam), the foam's
+        bodies, circles and springs are made in chipmunk directly (``Particles``): the C
+        calls of a build with a pymunk object each, in the same order, so the space is
+        the same to the bit (tests/test_speed.py builds both), in a third of the time."""
         s, foam = self.s, self.foam
         space = pymunk.Space()  # single-threaded: Space(threaded=True) is not deterministic
         space.iterations = s.iterations
@@ -71,37 +79,11 @@ class PymunkFoam:
         if s.sleeping:
             space.sleep_time_threshold = s.sleep_time
             space.idle_speed_threshold = s.settle_speed * MM_PER_M
-        area = self.spacing**2
-        mass = MASS_PER_MM2 * area
+        plan = _build_plan(foam, self.spacing)
         particle_filter = pymunk.ShapeFilter(categories=_CONTACT, mask=_ROBOT)
-        bodies, parts = [], []  # one space.add at the end, in the order the loop made them
-        for x, y in foam.rest.tolist():
-            body = pymunk.Body(mass, math.inf)  # particles never spin
-            body.position = (x, y)
-            shape = pymunk.Circle(body, self.radius)
-            shape.filter = particle_filter
-            shape.friction = s.friction
-            shape.elasticity = 0.0
-            parts += (body, shape)
-            bodies.append(body)
-        k_anchor = (ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
-        c_anchor = (ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
-        static = space.static_body
-        parts += [pymunk.DampedSpring(body, static, (0, 0), rest, 0.0, k, c)
-                  for body, rest, k, c in zip(bodies, map(tuple, foam.rest.tolist()), k_anchor, c_anchor)]
-        for pairs, k in ((foam.structural, K_STRUCTURAL), (foam.shear, K_SHEAR)):
-            if not len(pairs):
-                continue
-            pairs = np.asarray(pairs)
-            # One norm per pair, as before: the vectorised norm rounds differently (the 1-D
-            # norm is a BLAS dot), and rest lengths an ulp off would change every log.
-            lengths = [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
-            owner = foam.block[pairs[:, 0]]
-            stiffness = (k * foam.stiffness[owner]).tolist()
-            damping = (SPRING_DAMPING * foam.damping[owner]).tolist()
-            parts += [pymunk.DampedSpring(bodies[i], bodies[j], (0, 0), (0, 0), length, ks, cs)
-                      for (i, j), length, ks, cs in zip(pairs.tolist(), lengths, stiffness, damping)]
-        space.add(*parts)
+        # The particles, their circles and the springs in chipmunk directly (``Particles``):
+        # the C calls a pymunk object each made, in the order pymunk's add made them.
+        self.particles = Particles(space, plan, self.radius, particle_filter, s.friction)
         robot = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
         robot.position = (float(start[0]), float(start[1]))
         robot.angle = float(start[2])
@@ -112,18 +94,15 @@ class PymunkFoam:
             shape.friction = 1.0  # the pair's friction is the product: settings.friction
             shape.elasticity = 0.0
             space.add(shape)
-        self.space, self.robot, self.bodies = space, robot, bodies
-        self.index = {body.id: i for i, body in enumerate(bodies)}
+        self.space, self.robot = space, robot
+        self.index = {body_id: i for i, body_id in enumerate(self.particles.ids())}
         self.ids: tuple[bytes, np.ndarray] | None = None
         self.buffer = pymunk.batch.Buffer()
+        self.speeds = Speeds(space)
         if s.sleeping:
             # Every block starts asleep, one sleep group per block; contact wakes it.
             for sl in foam.slices:
-                members = bodies[sl]
-                if members:
-                    members[0].sleep()
-                    for m in members[1:]:
-                        m.sleep_with_group(members[0])
+                self.particles.sleep(sl)
         return self._settle() * self.dt
 
     # ---------------------------------------------------------------- state
@@ -142,11 +121,12 @@ class PymunkFoam:
         xy = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 2)
         if self.ids is None or self.ids[0] != ids:  # the order changes when blocks sleep or wake
             order = memoryview(buf.int_buf()).cast("P").tolist()
+            n = len(self.particles)
             rows = np.array([self.index.get(i, -1) for i in order], dtype=np.int64)
             mine = np.flatnonzero(rows >= 0)
-            if len(mine) != len(self.bodies):
-                raise BackendError(f"the space holds {len(mine)} of the {len(self.bodies)} foam particles")
-            take = np.empty(len(self.bodies), dtype=np.int64)
+            if len(mine) != n:
+                raise BackendError(f"the space holds {len(mine)} of the {n} foam particles")
+            take = np.empty(n, dtype=np.int64)
             take[rows[mine]] = mine  # lattice index -> row of the batch buffer
             self.ids = (ids, take)
         return xy[self.ids[1]]
@@ -194,11 +174,7 @@ class PymunkFoam:
         self.space.step(self.dt)
         if not guard:
             return 0.0
-        buf = self.buffer
-        buf.clear()
-        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.VELOCITY, buf)
-        v = np.frombuffer(buf.float_buf(), dtype=np.float64)
-        speed = float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2))) if len(v) else 0.0
+        speed = self.speeds.fastest()
         if not speed < self.speed_limit:  # also catches NaN
             raise BackendError(
                 f"the simulation exploded: a body moved at {speed / MM_PER_M:.3g} m/s "
@@ -229,10 +205,7 @@ class PymunkFoam:
         """
         body = transform_points(self.pose(), self.body)
         which, where = _reseat_kernel()(self.foam.rest, self.positions(), body, self.radius, 0.5 * self.spacing)
-        for i, p in zip(which.tolist(), where.tolist()):
-            b = self.bodies[i]
-            b.position = (p[0], p[1])
-            b.velocity = (0.0, 0.0)
+        self.particles.place(which.tolist(), where.tolist())
         return len(which)
 
     # ---------------------------------------------------------------- guards
@@ -367,3 +340,211 @@ def reseat_moves(rest: np.ndarray, pos: np.ndarray, body: np.ndarray, radius: fl
 
 
 _reseat_kernel = compiled(reseat_moves)  # the glue, compiled on first use
+
+
+# ---------------------------------------------------------------------- the build
+
+
+@dataclass(frozen=True, eq=False)
+class BuildPlan:
+    """What ``PymunkFoam.reset`` builds, as plain Python numbers in build order: the
+    particles, then one entry per damped spring (anchors to the static body, structural,
+    shear). The same for every reset of a foam, so it is made once per foam."""
+
+    mass: float  # every particle's, kg-like units of the lattice (``MASS_PER_MM2`` x cell)
+    positions: list[tuple[float, float]]  # rest positions, mm
+    spring_a: list[int]  # first body of each spring: particle index
+    spring_b: list[int]  # second body: a particle index, or -1 for the static body
+    anchors: list[tuple[float, float]]  # the spring's anchor on its second body, mm
+    rest_length: list[float]  # mm
+    stiffness: list[float]
+    damping: list[float]
+
+
+_PLANS: dict[int, tuple[Foam, float, BuildPlan]] = {}  # by id(foam); the foam is kept alive
+
+
+def _build_plan(foam: Foam, spacing: float) -> BuildPlan:
+    """``foam``'s ``BuildPlan`` at lattice ``spacing`` (mm), made at its first reset.
+
+    A backend builds its foam once and resets it once per execution; the numbers here
+    (a rest length per pair by ``np.linalg.norm``, the per-block stiffness) are the
+    same every time, so they are computed once (~10 ms a reset)."""
+    found = _PLANS.get(id(foam))
+    if found is not None and found[0] is foam and found[1] == spacing:
+        return found[2]
+    area = spacing**2
+    rest = foam.rest.tolist()
+    a, b, anchors, lengths, stiffness, damping = [], [], [], [], [], []
+    n = len(rest)
+    a += range(n)
+    b += [-1] * n
+    anchors += map(tuple, rest)
+    lengths += [0.0] * n
+    stiffness += (ANCHOR_K_PER_MM2 * area * foam.stiffness[foam.block]).tolist()
+    damping += (ANCHOR_DAMPING_PER_MM2 * area * foam.damping[foam.block]).tolist()
+    for pairs, k in ((foam.structural, K_STRUCTURAL), (foam.shear, K_SHEAR)):
+        if not len(pairs):
+            continue
+        pairs = np.asarray(pairs)
+        # One norm per pair, as before: the vectorised norm rounds differently (the 1-D
+        # norm is a BLAS dot), and rest lengths an ulp off would change every log.
+        lengths += [float(np.linalg.norm(foam.rest[i] - foam.rest[j])) for i, j in pairs]
+        owner = foam.block[pairs[:, 0]]
+        stiffness += (k * foam.stiffness[owner]).tolist()
+        damping += (SPRING_DAMPING * foam.damping[owner]).tolist()
+        a += pairs[:, 0].tolist()
+        b += pairs[:, 1].tolist()
+        anchors += [(0.0, 0.0)] * len(pairs)
+    plan = BuildPlan(MASS_PER_MM2 * area, [tuple(p) for p in rest], a, b, anchors, lengths, stiffness, damping)
+    _PLANS.clear()  # one foam at a time is the common case; keep the newest
+    _PLANS[id(foam)] = (foam, spacing, plan)
+    return plan
+
+
+class Particles:
+    """The foam's particles, their contact circles and its damped springs, made in
+    chipmunk directly: the C calls a ``pymunk.Body``, ``pymunk.Circle`` and
+    ``pymunk.DampedSpring`` each made (``cpBodyNew``, ``cpCircleShapeNew``,
+    ``cpDampedSpringNew`` and their setters) and ``Space.add`` made, in the same order,
+    without a Python object each. The ~770 bodies, ~770 circles and ~3,400 springs of the
+    paper's foam are written a few hundred times a path and never read back one by one;
+    their wrappers were most of a reset's cost, and (reference cycles) of the garbage
+    collector's.
+
+    A particle's body carries ``index + 1`` as its user data: the ``BODY_ID`` the batch
+    reads return (``PymunkFoam.positions``). It holds the space, so the space outlives
+    them: on deletion the springs, circles and bodies leave the space, then are freed
+    (pymunk's free of the space would otherwise meet them).
+
+    Parameters
+    ----------
+    space : pymunk.Space
+    plan : BuildPlan
+    radius : float
+        Contact radius, mm.
+    shape_filter : pymunk.ShapeFilter
+    friction : float
+    """
+
+    def __init__(self, space: pymunk.Space, plan: BuildPlan, radius: float, shape_filter, friction: float):
+        self.space = space
+        self._bodies: list = []
+        self._shapes: list = []
+        self._springs: list = []
+        cp_space = space._space
+        body_new, set_data, set_position = _lib.cpBodyNew, _lib.cpBodySetUserData, _lib.cpBodySetPosition
+        circle_new, set_filter = _lib.cpCircleShapeNew, _lib.cpShapeSetFilter
+        set_friction, set_elasticity = _lib.cpShapeSetFriction, _lib.cpShapeSetElasticity
+        cast, origin = _ffi.cast, (0.0, 0.0)
+        for i, xy in enumerate(plan.positions):
+            body = body_new(plan.mass, math.inf)  # particles never spin
+            set_data(body, cast("void *", i + 1))
+            set_position(body, xy)
+            shape = circle_new(body, radius, origin)
+            set_filter(shape, shape_filter)
+            set_friction(shape, friction)
+            set_elasticity(shape, 0.0)
+            self._bodies.append(body)
+            self._shapes.append(shape)
+        static = space.static_body._body  # made (and added) before the particles are added
+        for body in self._bodies:
+            _lib.cpSpaceAddBody(cp_space, body)
+        for shape in self._shapes:
+            _lib.cpSpaceAddShape(cp_space, shape)
+        # The springs after the circles: anchors, structural, shear.
+        ends = [*self._bodies, static]  # index -1: the static body
+        spring_new, add = _lib.cpDampedSpringNew, _lib.cpSpaceAddConstraint
+        for i, j, anchor, length, k, c in zip(plan.spring_a, plan.spring_b, plan.anchors, plan.rest_length,
+                                              plan.stiffness, plan.damping):
+            spring = spring_new(ends[i], ends[j], origin, anchor, length, k, c)
+            add(cp_space, spring)
+            self._springs.append(spring)
+
+    def __len__(self) -> int:
+        return len(self._bodies)
+
+    @property
+    def springs(self) -> int:
+        """How many springs."""
+        return len(self._springs)
+
+    def ids(self) -> range:
+        """The particles' body ids, in lattice order (the batch reads' ``BODY_ID``)."""
+        return range(1, len(self._bodies) + 1)
+
+    def place(self, which: list[int], where: list[list[float]]) -> None:
+        """Put particles ``which`` at ``where`` (mm), at rest (a later entry wins)."""
+        bodies, set_position, set_velocity = self._bodies, _lib.cpBodySetPosition, _lib.cpBodySetVelocity
+        rest = (0.0, 0.0)
+        for i, p in zip(which, where):
+            set_position(bodies[i], (p[0], p[1]))
+            set_velocity(bodies[i], rest)
+
+    def sleep(self, members: slice) -> None:
+        """Put the particles ``members`` to sleep as one group (``Body.sleep_with_group``)."""
+        group = self._bodies[members]
+        if group:
+            _lib.cpBodySleep(group[0])
+            for body in group[1:]:
+                _lib.cpBodySleepWithGroup(body, group[0])
+
+    def __del__(self) -> None:
+        lib, null = _lib, _ffi.NULL
+        for spring in self._springs:
+            cp_space = lib.cpConstraintGetSpace(spring)
+            if cp_space != null:
+                lib.cpSpaceRemoveConstraint(cp_space, spring)
+            lib.cpConstraintFree(spring)
+        for shape in self._shapes:
+            cp_space = lib.cpShapeGetSpace(shape)
+            if cp_space != null:
+                lib.cpSpaceRemoveShape(cp_space, shape)
+            lib.cpShapeFree(shape)
+        for body in self._bodies:
+            cp_space = lib.cpBodyGetSpace(body)
+            if cp_space != null:
+                lib.cpSpaceRemoveBody(cp_space, body)
+            lib.cpBodyFree(body)
+        self._springs, self._shapes, self._bodies = [], [], []
+
+
+class Speeds:
+    """The fastest body's speed in a space (mm/s), read after each guarded step: one
+    batch read of every body's velocity (``pymunk.batch.get_space_bodies`` with
+    ``VELOCITY``, its C iterator called directly with a request made once), then
+    ``sqrt(max(vx^2 + vy^2))``: ~2.5 us a read less, ~3,000 reads a path."""
+
+    def __init__(self, space: pymunk.Space):
+        self._cp_space = space._space
+        self._buffer = pymunk.batch.Buffer()
+        self._request = _ffi.new("pmBatchedData *")
+        self._request.fields = pymunk.batch.BodyFields.VELOCITY.value
+        self._request.floatArray = self._buffer._float_arr
+        self._request.intArray = self._buffer._int_arr
+        self._iterator = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
+
+    def velocities(self) -> np.ndarray:
+        """Every body's ``(vx, vy)``, flat, in the space's body order (mm/s)."""
+        floats = self._buffer._float_arr
+        floats.num = self._buffer._int_arr.num = 0
+        _lib.cpSpaceEachBody(self._cp_space, self._iterator, self._request)
+        return np.frombuffer(_ffi.buffer(floats.arr, 8 * floats.num), dtype=np.float64)
+
+    def fastest(self) -> float:
+        """The largest speed, mm/s (NaN if a velocity is NaN; 0 without bodies)."""
+        return fastest_speed(self.velocities())
+
+
+def fastest_speed(v: np.ndarray) -> float:
+    """``float(np.sqrt(np.max(v[0::2] ** 2 + v[1::2] ** 2)))`` of flat ``(vx, vy)`` pairs
+    (0 when empty): the same operations (a square is one product, a square root is
+    correctly rounded either way) on one temporary fewer.
+
+    >>> fastest_speed(np.array([3.0, 4.0, 0.0, -1.0]))
+    5.0
+    """
+    if not len(v):
+        return 0.0
+    sq = v * v
+    return math.sqrt(float((sq[0::2] + sq[1::2]).max()))
