@@ -13,7 +13,7 @@ from grc.backends.sim.backend import SimBackend
 from grc.backends.sim.quasistatic import QuasiStaticFoam
 from grc.core.errors import BackendError
 from grc.core.geometry import nearest_on_boundary, points_in_polygon, transform_points
-from tests.test_sim import QUIET, face, make_scenario, passage
+from test_sim import QUIET, face, make_scenario, passage
 
 
 def reference_solve_block(eng: QuasiStaticFoam, b: int, rest: np.ndarray, near: np.ndarray, body: np.ndarray):
