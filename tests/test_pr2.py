@@ -654,7 +654,12 @@ def test_serve_runs_until_interrupted():
         from grc import scenario as scenarios
 
         quick = load_scenario(scenarios.resolve_path("quick"))
-        with PR2Backend(quick, port=int(line.split()[1]), **FAST) as b:
+        # The simulator is a separate process simulating pymunk foam: on a loaded machine a
+        # move takes longer than FAST's 2 s (seen at load 7). This test is about serving
+        # until SIGINT, not about timeouts (those have tests of their own).
+        patient = {**FAST, "connection_timeout": 15.0, "move_timeout": 15.0, "stale_frame_timeout": 5.0,
+                   "stale_pose_timeout": 5.0}
+        with PR2Backend(quick, port=int(line.split()[1]), **patient) as b:
             assert b.move_to(quick.start + [0.0, 0.004, 0.0])[1] == pytest.approx(quick.start[1] + 0.004, abs=0.003)
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=10)
