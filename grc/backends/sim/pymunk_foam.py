@@ -97,7 +97,7 @@ class PymunkFoam:
         self.space, self.robot = space, robot
         self.index = {body_id: i for i, body_id in enumerate(self.particles.ids())}
         self.ids: tuple[bytes, np.ndarray] | None = None
-        self.buffer = pymunk.batch.Buffer()
+        self.buffer = batch_buffer()
         self.speeds = Speeds(space)
         if s.sleeping:
             # Every block starts asleep, one sleep group per block; contact wakes it.
@@ -509,6 +509,21 @@ class Particles:
         self._springs, self._shapes, self._bodies = [], [], []
 
 
+def batch_buffer() -> pymunk.batch.Buffer:
+    """A ``pymunk.batch.Buffer`` whose C arrays are freed with it.
+
+    pymunk 7.4's ``Buffer`` makes its two arrays with ``pmFloatArrayNew`` and
+    ``pmIntArrayNew`` and never frees them (no ``__del__``, no ``ffi.gc``): every buffer
+    dropped leaks the arrays at their grown size, ~37 KB a reset for the paper's foam
+    (a position read and a velocity read of ~770 bodies), ~370 MB over a 10,000-execution
+    sweep. The arrays are handed to ``ffi.gc`` with pymunk's own free functions, which
+    free the data (a batch read may have reallocated it) and the struct."""
+    buf = pymunk.batch.Buffer()
+    buf._float_arr = _ffi.gc(buf._float_arr, _lib.pmFloatArrayFree)
+    buf._int_arr = _ffi.gc(buf._int_arr, _lib.pmIntArrayFree)
+    return buf
+
+
 class Speeds:
     """The fastest body's speed in a space (mm/s), read after each guarded step: one
     batch read of every body's velocity (``pymunk.batch.get_space_bodies`` with
@@ -517,7 +532,7 @@ class Speeds:
 
     def __init__(self, space: pymunk.Space):
         self._cp_space = space._space
-        self._buffer = pymunk.batch.Buffer()
+        self._buffer = batch_buffer()
         self._request = _ffi.new("pmBatchedData *")
         self._request.fields = pymunk.batch.BodyFields.VELOCITY.value
         self._request.floatArray = self._buffer._float_arr
@@ -525,7 +540,8 @@ class Speeds:
         self._iterator = _ffi.addressof(_lib, "pmSpaceBodyGetIteratorFuncBatched")
 
     def velocities(self) -> np.ndarray:
-        """Every body's ``(vx, vy)``, flat, in the space's body order (mm/s)."""
+        """Every body's ``(vx, vy)``, flat, in the space's body order (mm/s): a view of
+        the reader's C array, valid until the next read and while the reader lives."""
         floats = self._buffer._float_arr
         floats.num = self._buffer._int_arr.num = 0
         _lib.cpSpaceEachBody(self._cp_space, self._iterator, self._request)
