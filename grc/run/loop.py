@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +45,7 @@ from grc.backends import Backend
 from grc.core.frame import Frame
 from grc.core.errors import BackendError, GrcError
 from grc.core.geometry import transform_points, wrap_angle
+from grc.core.recent import Recent
 from grc.logs import records
 from grc.plan import Plan
 from grc.scenario import Scenario
@@ -197,9 +197,15 @@ class CalibrationCache:
     """
 
     def __init__(self, size: int = 16):
-        self.size = size
-        self._models: OrderedDict[bytes, tuple[perception.PerceptionModel, perception.Field]] = OrderedDict()
-        self.hits = self.misses = 0
+        self._models: Recent[tuple[perception.PerceptionModel, perception.Field]] = Recent(size)
+
+    @property
+    def hits(self) -> int:
+        return self._models.hits
+
+    @property
+    def misses(self) -> int:
+        return self._models.misses
 
     def calibrate(self, references, calibration, scenario: Scenario
                   ) -> tuple[perception.PerceptionModel, perception.Field]:
@@ -210,10 +216,7 @@ class CalibrationCache:
         key = perception.calibration_key(references, calibration, settings, foam_region=expected)
         found = self._models.get(key)
         if found is not None:
-            self._models.move_to_end(key)
-            self.hits += 1
             return found
-        self.misses += 1
         model = perception.calibrate(references, calibration, settings, foam_region=expected)
         perception.check_reference_area(model.reference, float(expected.sum()) * model.reference.pixel_mm2)
         undeformed = perception.signed_distance(model.reference.mask, calibration)
@@ -222,10 +225,7 @@ class CalibrationCache:
                       model.segmentation.transform, undeformed.values):
             if isinstance(array, np.ndarray):
                 array.flags.writeable = False
-        if self.size > 0:
-            self._models[key] = (model, undeformed)
-            while len(self._models) > self.size:
-                self._models.popitem(last=False)
+        self._models.put(key, (model, undeformed))
         return model, undeformed
 
 

@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import math
 import pickle
-from collections import OrderedDict
 from dataclasses import dataclass, fields
 from typing import Any, Callable
 
@@ -84,6 +83,7 @@ from grc.core.geometry import (
     triangulate,
     wrap_angle,
 )
+from grc.core.recent import Recent
 
 RIGID_TOLERANCE_MM2 = 1.0  # footprint overlap with a rigid obstacle tolerated (grazing), mm^2
 RIGID_SAMPLE_MM = 2.0  # the path is checked at least every 2 mm of any footprint point's travel
@@ -119,29 +119,29 @@ class FoamCache:
     """
 
     def __init__(self, size: int = 4):
-        self.size = size
-        self._foams: OrderedDict[bytes, Foam] = OrderedDict()
-        self.hits = self.misses = 0
+        self._foams: Recent[Foam] = Recent(size)
+
+    @property
+    def hits(self) -> int:
+        return self._foams.hits
+
+    @property
+    def misses(self) -> int:
+        return self._foams.misses
 
     def get(self, world, spacing_mm: float, radius_mm: float) -> Foam:
         """``build_foam(world, spacing_mm, radius_mm)``, reused while the inputs are equal."""
         key = pickle.dumps((world, float(spacing_mm), float(radius_mm)), protocol=pickle.HIGHEST_PROTOCOL)
         found = self._foams.get(key)
         if found is not None:
-            self._foams.move_to_end(key)
-            self.hits += 1
             return found
-        self.misses += 1
         foam = build_foam(world, spacing_mm, radius_mm)
         for f in fields(foam):
             value = getattr(foam, f.name)
             for array in value if isinstance(value, tuple) else (value,):
                 if isinstance(array, np.ndarray):
                     array.flags.writeable = False
-        if self.size > 0:
-            self._foams[key] = foam
-            while len(self._foams) > self.size:
-                self._foams.popitem(last=False)
+        self._foams.put(key, foam)
         return foam
 
 

@@ -16,13 +16,13 @@ engine such as XPBD: the outline is the loop's vertices where they are).
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from grc.core.geometry import inset_polygon, transform_points
+from grc.core.recent import Recent
 
 
 @dataclass(frozen=True, eq=False)
@@ -217,15 +217,13 @@ class NoiseBanks:
     """
 
     def __init__(self, size: int = 16):
-        self.size = size
-        self._banks: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, dict]] = OrderedDict()
+        self._banks: Recent[tuple[np.ndarray, np.ndarray, dict]] = Recent(size)
 
     def draw(self, rng: np.random.Generator, std: float, n: int) -> tuple[np.ndarray, np.ndarray]:
         """``split_noise(np.rint(rng.normal(0.0, std, size=n)))``, advancing ``rng`` as it does."""
         key = (repr(rng.bit_generator.state), std, n)
         found = self._banks.get(key)
         if found is not None:
-            self._banks.move_to_end(key)
             rng.bit_generator.state = found[2]
             return found[0], found[1]
         # rng.normal(0.0, std, n) is 0.0 + std * the same standard normals: scaled and
@@ -234,10 +232,7 @@ class NoiseBanks:
         bank *= std
         up, down = split_noise(np.rint(bank, out=bank))
         up.flags.writeable = down.flags.writeable = False
-        if self.size > 0:
-            self._banks[key] = (up, down, rng.bit_generator.state)
-            while len(self._banks) > self.size:
-                self._banks.popitem(last=False)
+        self._banks.put(key, (up, down, rng.bit_generator.state))
         return up, down
 
 
