@@ -249,8 +249,11 @@ def passages_figure(exp: Any, colors: Mapping[str, str], scenario: Any = None,
             ax = axes[r, c]
             frame = frames.get((name, pname))
             if frame is not None and scenario is not None:
-                ax.imshow(frame[0], origin="lower", extent=(0, scenario.real.width * MM_PER_M, 0,
-                                                            scenario.real.height * MM_PER_M),
+                # The sim camera may see past the map (camera.margin, whole pixels).
+                cam = scenario.camera
+                pad = getattr(cam, "margin_px", 0) / cam.px_per_mm
+                ax.imshow(frame[0], origin="lower", extent=(-pad, scenario.real.width * MM_PER_M + pad, -pad,
+                                                            scenario.real.height * MM_PER_M + pad),
                           interpolation="nearest", zorder=0)
             if scenario is not None:
                 for b in scenario.real.blocks:

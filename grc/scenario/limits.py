@@ -186,8 +186,14 @@ def check_budget(spec: Any) -> None:
     require(spec.camera.px_per_mm * m.cell * 1000 >= 1.0 - 1e-9, "camera.px_per_mm",
             f"must resolve the map's {m.cell * 1000:g} mm cells: at least {1 / (m.cell * 1000):g} px/mm, "
             f"got {spec.camera.px_per_mm:g}")
-    pixels = (m.width * 1000 * spec.camera.px_per_mm) * (m.height * 1000 * spec.camera.px_per_mm)
+    c = spec.camera
+    pixels = (m.width * 1000 * c.px_per_mm) * (m.height * 1000 * c.px_per_mm)
     _at_most(pixels, MAX_CAMERA_PIXELS, "camera.px_per_mm", "a camera frame's pixels", "MAX_CAMERA_PIXELS")
+    # The margin adds pixels on every side (a 1e6 m margin was a 10^18-pixel frame).
+    pad = 2 * c.margin * 1000 * c.px_per_mm
+    pixels = (m.width * 1000 * c.px_per_mm + pad) * (m.height * 1000 * c.px_per_mm + pad)
+    _at_most(pixels, MAX_CAMERA_PIXELS, "camera.margin", "a camera frame's pixels with the margin",
+             "MAX_CAMERA_PIXELS")
     _at_most(spec.camera.noise_floor_frames, MAX_NOISE_FLOOR_FRAMES, "camera.noise_floor_frames", "frames",
              "MAX_NOISE_FLOOR_FRAMES")
     e = spec.experiment

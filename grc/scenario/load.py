@@ -147,6 +147,8 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     resolved = to_mapping(spec)
     if not resolved["overrides"]:
         del resolved["overrides"]  # recorded only when there are any: plain scenarios keep their sha256
+    if resolved["camera"]["margin"] == 0:
+        del resolved["camera"]["margin"]  # likewise: a scenario without a camera margin keeps its sha256
     resolved["backend"] = {"name": backend.name, **{k: to_mapping(v) for k, v in backend.settings.items()}}
     resolved["materials"] = {k: to_mapping(v) for k, v in materials.items()}
     resolved["perturbations"] = [{"op": raw["op"], **to_mapping(p)} for raw, p in zip(spec.perturbations, perturbations)]

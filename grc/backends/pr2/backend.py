@@ -99,6 +99,13 @@ class PR2Backend:
     name = "pr2"
 
     def __init__(self, scenario, **options):
+        margin = getattr(scenario.camera, "margin", 0.0)
+        if margin:
+            # A rendered camera's view can be widened; a real one sees what its mount
+            # shows, which backend.pr2.calibration measures: refuse rather than ignore.
+            raise BackendError(f"pr2: camera.margin ({margin:g} m) is a setting of the sim's rendered camera; "
+                               "the PR2's camera view is set by where it is mounted (backend.pr2.calibration): "
+                               "remove camera.margin")
         settings = backend_settings(scenario, "pr2", options)
         self.settings: PR2Settings = settings
         self.scenario = scenario

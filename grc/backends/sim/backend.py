@@ -232,6 +232,45 @@ ENGINES: dict[str, Callable[[EngineInputs], tuple[Any, Mesh]]] = {
 
 
 # --------------------------------------------------------------------------------------
+# What the camera sees
+
+
+def camera_view(px_per_mm: float, plane_size: tuple[float, float], margin_px: int) -> Calibration:
+    """The sim camera's calibration: the map plus ``margin_px`` pixels on every side.
+
+    Pixel ``(u, v) = px_per_m * (x, y) + margin_px``. The margin is whole pixels
+    (``CameraSpec.margin_px``) so the map's pixels are exactly those at margin 0,
+    shifted (cv2 rasterizes a polygon moved by whole pixels alike); at margin 0 this is
+    ``Calibration.scaled``.
+
+    Parameters
+    ----------
+    px_per_mm : float
+        Resolution, pixels per mm.
+    plane_size : (float, float)
+        The map's ``(width, height)``, metres.
+    margin_px : int
+        The view past the map's edges on every side, pixels (>= 0).
+
+    Returns
+    -------
+    Calibration
+        Plane metres -> pixels; ``image_size`` is the map's plus ``2 * margin_px`` each way.
+
+    >>> cal = camera_view(1.0, (0.24, 0.26), 10)
+    >>> cal.image_size, cal.to_pixels([0.0, 0.0]).tolist(), cal.to_pixels([0.24, 0.26]).tolist()
+    ((260, 280), [10.0, 10.0], [250.0, 270.0])
+    """
+    scaled = Calibration.scaled(px_per_mm * MM_PER_M, plane_size)
+    if margin_px == 0:
+        return scaled
+    h = scaled.homography.copy()
+    h[0, 2] = h[1, 2] = float(margin_px)
+    w, ht = scaled.image_size
+    return Calibration(h, (w + 2 * int(margin_px), ht + 2 * int(margin_px)))
+
+
+# --------------------------------------------------------------------------------------
 # The backend
 
 
@@ -248,7 +287,8 @@ class SimBackend:
         s = self.settings = settings
         self.scenario = scenario
         world, camera = scenario.real, scenario.camera
-        self.calibration = Calibration.scaled(camera.px_per_mm * MM_PER_M, (world.width, world.height))
+        margin_px = camera.margin_px
+        self.calibration = camera_view(camera.px_per_mm, (world.width, world.height), margin_px)
         spacing, radius = s.spacing * MM_PER_M, s.radius * MM_PER_M
         foam = self._foam = FOAMS.get(world, spacing, radius)
         self.dt = s.step(
@@ -279,6 +319,7 @@ class SimBackend:
             self._rigid,
             [rest_outline(o, self._mesh.rest) for o in self._mesh.outlines],
             body_mm,
+            margin_px=margin_px,
         )
         self._outline_cache: list[tuple[np.ndarray, np.ndarray | None] | None] = [None] * len(self._mesh.outlines)
         self._stats_cache: list[tuple | None] = [None] * len(self._mesh.outlines)

@@ -1,6 +1,8 @@
 """The sim's top-down camera: foam outlines and the robot rendered over a fixed background.
 
-Ideal: pixel ``(u, v) = px_per_m * (x, y)``, pixel centres at integer coordinates. It sees
+Ideal: pixel ``(u, v) = px_per_m * (x, y) + margin_px``, pixel centres at integer
+coordinates; the image is the map plus ``margin_px`` on every side (``camera.margin``,
+in whole pixels: 0 images exactly the map). It sees
 the background, rigid obstacles (the background colour at half brightness), each foam
 block filled inside its *deformed outline*, then the robot on top, occluding; then seeded
 Gaussian noise (``camera.noise_std`` grey levels). Polygons are drawn inset by half a
@@ -95,13 +97,18 @@ class Camera:
         Each foam block's undeformed outline, counter-clockwise, mm.
     body : ndarray, shape (k, 2)
         The robot's drawn outline in its own frame, counter-clockwise, mm.
+    margin_px : int
+        Where the map's origin is in the image, whole pixels along u and v (the view
+        past the map's edges; ``image_size`` includes it on both sides).
     """
 
-    def __init__(self, spec, image_size: tuple[int, int], rigid, rest, body: np.ndarray):
+    def __init__(self, spec, image_size: tuple[int, int], rigid, rest, body: np.ndarray, margin_px: int = 0):
         self.spec = spec
         w, h = image_size
         self.shape = (h, w, 3)
         self._scale = spec.px_per_mm * 16.0  # cv2 fixed point, shift = 4
+        # Added after rounding: a whole-pixel shift (x 16 in fixed point) rasterizes alike.
+        self._offset = np.int32(16 * int(margin_px))
         self._half = 0.5 / spec.px_per_mm  # cv2.fillPoly also fills the pixels an edge crosses
         colour = lambda c: tuple(int(v) for v in c)  # noqa: E731
         self._foam_bgr, self._robot_bgr = colour(spec.foam_bgr), colour(spec.robot_bgr)
@@ -126,7 +133,11 @@ class Camera:
         self._seen: list[np.ndarray | None] = [None] * len(self._rest)  # the outline it came from
 
     def _px(self, poly: np.ndarray) -> np.ndarray:
-        return np.rint(poly * self._scale).astype(np.int32)
+        """Plane mm to image fixed point (1/16 px)."""
+        px = np.rint(poly * self._scale).astype(np.int32)
+        if self._offset:
+            px += self._offset
+        return px
 
     def _draw(self, image: np.ndarray, blocks: list[np.ndarray], row: int, robot=None) -> None:
         """Fill ``blocks`` then ``robot`` (fixed-point px) into ``image`` whose first row is
