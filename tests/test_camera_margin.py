@@ -143,6 +143,21 @@ def test_the_maps_pixels_are_those_at_margin_zero_through_a_push():
     b.close()
 
 
+def test_a_margin_leaves_the_runs_other_random_draws_and_so_the_physics_alone():
+    """With camera noise on, the margin's bigger noise bank does not shift the run's
+    generator: the actuator noise, the poses reached and the foam are those at margin 0
+    (common random numbers pair margin 0 with a margin state by state)."""
+    scenario = load_scenario(QUICK)
+    a, b = SimBackend(scenario), SimBackend(_with_margin(scenario, 0.02))
+    a.reset(3), b.reset(3)
+    for y in np.arange(0.03, 0.12, 0.005):
+        assert np.array_equal(a.move_to([0.12, y, 0.0]), b.move_to([0.12, y, 0.0]))
+        fa, fb = a.capture(), b.capture()
+        assert fa.truth == fb.truth
+        assert not np.array_equal(fb.image[20:-20, 20:-20], fa.image)  # fresh noise in a wider window
+    assert a._rng.bit_generator.state == b._rng.bit_generator.state
+
+
 def test_check_backend_passes_with_a_margin():
     scenario = _with_margin(load_scenario(QUICK), 0.02)
     assert check_backend(SimBackend(scenario), scenario) == []
@@ -277,8 +292,8 @@ def test_run_with_a_margin_logs_bigger_frames_with_a_consistent_transform_and_re
     iou = lambda a, b: (a & b).sum() / (a | b).sum()  # noqa: E731
     aligned = iou(foam, expected)
     assert aligned > 0.85  # measured 0.92: the dents, and the outline pixels polygon_mask includes
-    for du, dv in ((3, 0), (-3, 0), (0, 3), (0, -3)):
-        assert iou(foam, np.roll(expected, (dv, du), axis=(0, 1))) < aligned - 0.03
+    for du, dv in ((6, 0), (-6, 0), (0, 6), (0, -6)):
+        assert iou(foam, np.roll(expected, (dv, du), axis=(0, 1))) < aligned - 0.05
     report = tmp_path / "report"
     r = CliRunner().invoke(main, ["report", str(out), "--out", str(report)])
     assert r.exit_code == 0, r.output

@@ -18,6 +18,7 @@ engine such as XPBD: the outline is the loop's vertices where they are).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import cv2
@@ -109,6 +110,7 @@ class Camera:
         self._scale = spec.px_per_mm * 16.0  # cv2 fixed point, shift = 4
         # Added after rounding: a whole-pixel shift (x 16 in fixed point) rasterizes alike.
         self._offset = np.int32(16 * int(margin_px))
+        self._map_pixels = 3 * (h - 2 * int(margin_px)) * (w - 2 * int(margin_px))  # the map's, at margin 0
         self._half = 0.5 / spec.px_per_mm  # cv2.fillPoly also fills the pixels an edge crosses
         colour = lambda c: tuple(int(v) for v in c)  # noqa: E731
         self._foam_bgr, self._robot_bgr = colour(spec.foam_bgr), colour(spec.robot_bgr)
@@ -154,7 +156,7 @@ class Camera:
         (nothing when noiseless)."""
         self._forget()
         if self.spec.noise_std > 0:
-            self._noise = NOISE_BANKS.draw(rng, float(self.spec.noise_std), 2 * int(np.prod(self.shape)))
+            self._noise = noise_bank(rng, float(self.spec.noise_std), int(np.prod(self.shape)), self._map_pixels)
         else:
             self._noise = None
 
@@ -249,6 +251,39 @@ class NoiseBanks:
 
 # This process's banks (each process of a pool has its own).
 NOISE_BANKS = NoiseBanks()
+
+
+def noise_bank(rng: np.random.Generator, std: float, n: int, n_map: int) -> tuple[np.ndarray, np.ndarray]:
+    """A frame's noise bank for ``n`` image values of which ``n_map`` image the map:
+    ``rng`` advances exactly as for a margin-0 camera (``2 * n_map`` normals), and every
+    frame's window offset is drawn from the same range, so a camera margin leaves the
+    run's other random draws (actuator noise) and so the physics as they are.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The run's generator.
+    std : float
+        Noise standard deviation, grey levels.
+    n : int
+        Values per frame (``h * w * 3``), the margin included.
+    n_map : int
+        Values per frame of the map alone (``n`` at margin 0).
+
+    Returns
+    -------
+    (up, down) : tuple of ndarray of uint8
+        ``n + n_map`` values each (``split_noise``): windows of ``n`` at ``n_map + 1`` offsets.
+    """
+    up, down = NOISE_BANKS.draw(rng, std, 2 * n_map)
+    if n == n_map:
+        return up, down
+    # The margin's extra noise from a generator the run's state seeds without advancing it.
+    state = hashlib.sha256(repr(rng.bit_generator.state).encode()).digest()
+    extra_up, extra_down = NOISE_BANKS.draw(np.random.default_rng(int.from_bytes(state, "little")), std, n - n_map)
+    up, down = np.concatenate([up, extra_up]), np.concatenate([down, extra_down])
+    up.flags.writeable = down.flags.writeable = False
+    return up, down
 
 
 def split_noise(bank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
