@@ -12,6 +12,8 @@ only), plus the ratio of the summed costs.
     python bench/bench_camera_margin.py                         # quick, xpbd, 0 / 10 / 20 / 30 mm
     python bench/bench_camera_margin.py --scenario paper --model pymunk
     python bench/bench_camera_margin.py --margins 0 0.005 0.01
+    python bench/bench_camera_margin.py --timing --scenario paper --model pymunk --margins 0 0.02
+                                      # CPU s per execution, margins alternating in one process
 
 Reuses the measurement helpers of tests/test_deep.py (``camera_and_truth``,
 ``clip_to_box``), so the numbers are the ones the tests assert on.
@@ -51,8 +53,43 @@ def foam_in_view(scenario, states, margin: float, seed: int = 3) -> np.ndarray:
     area0, seen = in_view(engine.rest), []
     for state in states:
         backend.move_to(state)
+        backend.capture()  # draws the frame's noise window, as camera_and_truth's run does
         seen.append(area0 - in_view(engine.positions()))
     return np.array(seen)
+
+
+def timing(scenario, margins, model: str, rounds: int, controller: str) -> None:
+    """CPU seconds per execution of ``scenario``'s plan with ``controller`` (no log
+    written), the margins alternating in this one process (the order flipped every
+    round), so every margin sees the same machine load; prints the mean per margin, per
+    part (the summary's ``timing``) and the ratio of each to the first margin's."""
+    import time
+
+    from grc.run.loop import execute
+
+    plan = plan_scenario(scenario)
+    spec = next(c for c in scenario.controllers if c.name == controller)
+    variants = [replace(scenario, camera=replace(scenario.camera, margin=m)) for m in margins]
+    cpu = {m: [] for m in margins}
+    parts: dict[float, dict[str, float]] = {m: {} for m in margins}
+    for r in range(rounds):
+        order = list(zip(margins, variants))
+        for margin, s in order if r % 2 == 0 else order[::-1]:
+            t = time.process_time()
+            backend = SimBackend(s, model=model)
+            summary = execute(s, plan, spec, backend, seed=1000 + r)
+            cpu[margin].append(time.process_time() - t)
+            backend.close()
+            assert summary["status"] == "complete", summary.get("reason")
+            for k, v in summary.get("timing", {}).items():
+                parts[margin][k] = parts[margin].get(k, 0.0) + v / rounds
+    first = margins[0]
+    print(f"{scenario.name}, {model}, {controller}: CPU s per execution, {rounds} rounds alternating")
+    for m in margins:
+        line = ", ".join(f"{k} {v:.3f}" for k, v in parts[m].items())
+        print(f"margin {m:g}: {np.mean(cpu[m]):.3f} s (median {np.median(cpu[m]):.3f}); ratio to margin {first:g}: "
+              f"{np.mean(cpu[m]) / np.mean(cpu[first]):.3f} (paired median "
+              f"{np.median(np.array(cpu[m]) / np.array(cpu[first])):.3f}); wall parts: {line}")
 
 
 def main() -> None:
@@ -61,8 +98,14 @@ def main() -> None:
     ap.add_argument("--model", default="xpbd")
     ap.add_argument("--margins", type=float, nargs="+", default=[0.0, 0.01, 0.02, 0.03])
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--timing", action="store_true", help="time executions instead (see timing)")
+    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--controller", default="grc-one-step")
     args = ap.parse_args()
     scenario = load_scenario(ROOT / "scenarios" / f"{args.scenario}.yaml")
+    if args.timing:
+        timing(scenario, args.margins, args.model, args.rounds, args.controller)
+        return
     states = np.asarray(plan_scenario(scenario).states, dtype=float)[1:]
     print(f"{args.scenario}, {args.model}: the planned path open loop, {len(states)} states, seed {args.seed}")
     print(f"{'margin (m)':>10} {'image (px)':>12} {'r(cam, compressed)':>19} {'r(cam, in view)':>16} "
