@@ -298,3 +298,25 @@ def test_run_with_a_margin_logs_bigger_frames_with_a_consistent_transform_and_re
     r = CliRunner().invoke(main, ["report", str(out), "--out", str(report)])
     assert r.exit_code == 0, r.output
     assert (report / "fig2_passages.png").stat().st_size > 1000
+
+
+# --------------------------------------------------------------------------- what it is for
+
+
+def test_with_a_margin_the_xpbd_camera_cost_follows_the_compressed_foam():
+    """The quick gap open loop with xpbd: block L's far side shifts up to 18 mm past the
+    map's edge (tests/test_deep.py). At margin 0 the camera reads that as cost
+    (correlation with ``compressed_mm2`` 0.86, under 0.95); with a 20 mm margin it sees
+    the foam and follows ``compressed_mm2`` (measured 0.998; 0.991 at 10 mm)."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "tests"))
+    from test_deep import CORRELATION_PATH, camera_and_truth
+
+    scenario = load_scenario(QUICK)
+    r = {}
+    for margin in (0.0, 0.02):
+        cam, compressed, _ = camera_and_truth(_with_margin(scenario, margin), CORRELATION_PATH)
+        assert compressed.max() > 300
+        r[margin] = np.corrcoef(cam, compressed)[0, 1]
+    assert r[0.0] < 0.95 and r[0.02] >= 0.99, r
