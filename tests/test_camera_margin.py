@@ -248,7 +248,23 @@ def test_margin_zero_keeps_the_resolved_scenario_and_its_sha256(tmp_path):
     assert wide.resolved["camera"]["margin"] == 0.02 and wide.sha256 != zero.sha256
 
 
+def test_a_scenario_for_the_pr2_with_a_margin_is_refused_at_load(tmp_path):
+    path = _scenario_file(tmp_path, margin=0.02)
+    data = yaml.safe_load(path.read_text())
+    data["backend"] = {"name": "pr2"}
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "out"
+    r = CliRunner().invoke(main, ["run", str(path), "--out", str(out)])
+    assert r.exit_code == 2 and "camera.margin" in r.output and "real camera" in r.output, r.output
+    assert not out.exists()
+    data["camera"]["margin"] = 0.0  # no margin: the PR2 scenario loads
+    path.write_text(yaml.safe_dump(data))
+    assert load_scenario(path).backend.name == "pr2"
+
+
 def test_the_pr2_backend_refuses_a_margin_before_connecting():
+    """``grc run --backend pr2`` picks the backend after loading: its constructor refuses
+    (each execution aborts with this reason, as for a PR2 it cannot reach)."""
     scenario = _with_margin(load_scenario(QUICK), 0.02)
     with pytest.raises(BackendError, match=r"camera\.margin"):
         make_backend("pr2", scenario, port=1, connection_timeout=0.2)
@@ -308,9 +324,6 @@ def test_with_a_margin_the_xpbd_camera_cost_follows_the_compressed_foam():
     map's edge (tests/test_deep.py). At margin 0 the camera reads that as cost
     (correlation with ``compressed_mm2`` 0.86, under 0.95); with a 20 mm margin it sees
     the foam and follows ``compressed_mm2`` (measured 0.998; 0.991 at 10 mm)."""
-    import sys
-
-    sys.path.insert(0, str(ROOT / "tests"))
     from test_deep import CORRELATION_PATH, camera_and_truth
 
     scenario = load_scenario(QUICK)

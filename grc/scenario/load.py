@@ -143,6 +143,10 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     perception = from_mapping(PerceptionSettings, spec.perception, "perception")
 
     backend = _backend(spec.backend, backends)
+    # A backend whose camera is real says so (``RENDERED_CAMERA = False`` on its settings).
+    require(spec.camera.margin == 0 or getattr(backends[backend.name], "RENDERED_CAMERA", True), "camera.margin",
+            f"is a setting of the sim's rendered camera; backend {backend.name!r} has a real camera (its view is "
+            "where it is mounted): remove camera.margin")
 
     resolved = to_mapping(spec)
     if not resolved["overrides"]:

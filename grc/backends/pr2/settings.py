@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
@@ -82,6 +83,10 @@ class PR2Settings:
     is at the start, to restore a *simulated* test bed (the simulated PR2 offers
     ``/grc_sim/reset``); "" on a real robot, whose foam a person restores.
     """
+
+    # The camera is real: its view is where it is mounted, so the sim camera's
+    # ``camera.margin`` cannot apply (the scenario loader refuses one; see CameraSpec).
+    RENDERED_CAMERA: ClassVar[bool] = False
 
     host: str = "127.0.0.1"
     port: int = 9090
