@@ -239,13 +239,20 @@ def test_a_margin_past_the_pixel_budget_names_the_margin(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_margin_zero_keeps_the_resolved_scenario_and_its_sha256(tmp_path):
+def test_an_unset_margin_is_the_default_and_keeps_the_resolved_scenario_and_its_sha256(tmp_path):
+    """Unset, the margin is the sim's 20 mm and the resolved scenario does not record it
+    (scenario files without one keep their sha256); a margin given, 0 included, is
+    recorded, so a scenario that images exactly the map says so."""
     plain = load_scenario(QUICK)
     zero = load_scenario(_scenario_file(tmp_path, margin=0.0))
     wide = load_scenario(_scenario_file(tmp_path, margin=0.02))
-    assert "margin" not in plain.resolved["camera"]
-    assert zero.sha256 == load_scenario(_scenario_file(tmp_path)).sha256
-    assert wide.resolved["camera"]["margin"] == 0.02 and wide.sha256 != zero.sha256
+    assert "margin" not in plain.resolved["camera"] and plain.camera.margin is None
+    assert plain.camera.view_margin == CameraSpec.DEFAULT_MARGIN == 0.02 and plain.camera.margin_px == 20
+    assert zero.resolved["camera"]["margin"] == 0.0 and zero.camera.margin_px == 0
+    assert wide.resolved["camera"]["margin"] == 0.02 and wide.camera.margin_px == plain.camera.margin_px
+    assert len({plain.sha256, zero.sha256, wide.sha256}) == 3
+    assert SimBackend(plain).calibration.image_size == SimBackend(wide).calibration.image_size == (280, 300)
+    assert SimBackend(zero).calibration.image_size == (240, 260)
 
 
 def test_a_scenario_for_the_pr2_with_a_margin_is_refused_at_load(tmp_path):
@@ -260,6 +267,9 @@ def test_a_scenario_for_the_pr2_with_a_margin_is_refused_at_load(tmp_path):
     data["camera"]["margin"] = 0.0  # no margin: the PR2 scenario loads
     path.write_text(yaml.safe_dump(data))
     assert load_scenario(path).backend.name == "pr2"
+    del data["camera"]["margin"]  # nor does the sim's default margin stop it
+    path.write_text(yaml.safe_dump(data))
+    assert load_scenario(path).backend.name == "pr2"
 
 
 def test_the_pr2_backend_refuses_a_margin_before_connecting():
@@ -268,6 +278,8 @@ def test_the_pr2_backend_refuses_a_margin_before_connecting():
     scenario = _with_margin(load_scenario(QUICK), 0.02)
     with pytest.raises(BackendError, match=r"camera\.margin"):
         make_backend("pr2", scenario, port=1, connection_timeout=0.2)
+    with pytest.raises(BackendError, match="cannot reach rosbridge"):  # unset: the sim's default is no refusal
+        make_backend("pr2", load_scenario(QUICK), port=1, connection_timeout=0.2)
 
 
 # --------------------------------------------------------------------------- end to end

@@ -222,8 +222,10 @@ def test_camera_cost_follows_the_foam_per_state():
     path (the quick scenario's narrowed gap, open loop) and comes back with it."""
     cam, compressed, pen = camera_and_truth(load(QUICK), CORRELATION_PATH)
     assert compressed.max() > 300 and abs(compressed[-1]) < 20  # it dented and recovered
-    assert np.corrcoef(cam, compressed)[0, 1] >= 0.8  # measured 0.86
-    assert np.corrcoef(cam, pen)[0, 1] >= 0.6  # measured 0.68: carried foam is not compressed
+    # The issue's criterion; measured 0.998 with the default camera margin (20 mm), 0.86
+    # at margin 0, where block L shifts out of view (the test below).
+    assert np.corrcoef(cam, compressed)[0, 1] >= 0.99
+    assert np.corrcoef(cam, pen)[0, 1] >= 0.8  # measured 0.91: carried foam is not compressed
 
 
 def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -250,9 +252,11 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     the area lost inside the image (the blocks' outlines clipped to the map; measured
     0.999). Against ``compressed_mm2``, which also counts foam outside the image, only
     0.86: the glue (``Material.glue`` = 1) lets block L, whose rest outline reaches the
-    map's edge, shift as a whole up to 18 mm past it, where no camera pixel sees it.
-    (Not a fold: the outlines do not cross themselves on this path.)"""
+    map's edge, shift as a whole up to 18 mm past it, where no camera pixel sees it at
+    ``camera.margin: 0``, which this test sets (the default margin, 20 mm, keeps it in
+    view: the test above). (Not a fold: the outlines do not cross themselves here.)"""
     scenario = load(QUICK)
+    scenario = replace(scenario, camera=replace(scenario.camera, margin=0.0))  # the map only: see the docstring
     backend = SimBackend(scenario, model="xpbd")
     colour = np.array(scenario.camera.foam_bgr)
     foam = lambda image: int((np.abs(image.astype(np.int32) - colour).sum(axis=2) < 40).sum())

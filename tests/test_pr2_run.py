@@ -49,7 +49,10 @@ def test_pr2_backend_over_simulated_pr2_matches_sim_backend(pr2_scenario, tmp_pa
             "--controller", "grc-one-step", "--camera-every", "0"]
     r = CliRunner().invoke(main, [*args, "--backend", "pr2", "--out", str(tmp_path / "pr2")], catch_exceptions=False)
     assert r.exit_code == 0, r.output
-    r = CliRunner().invoke(main, [*args, "--backend", "sim", "--out", str(tmp_path / "sim")], catch_exceptions=False)
+    # The simulated PR2's camera images exactly the map (calibration 'ideal'), so the sim
+    # run it is compared with does too.
+    r = CliRunner().invoke(main, [*args, "--backend", "sim", "--set", "camera.margin=0", "--out", str(tmp_path / "sim")],
+                           catch_exceptions=False)
     assert r.exit_code == 0, r.output
     for controller in ("open-loop", "grc-one-step"):
         over_ros = logs.read_run(tmp_path / "pr2" / "quick" / controller / "run-000.mcap")

@@ -48,7 +48,7 @@ def make_scenario(blocks, start, *, size=(0.24, 0.26), noise=0.0, materials=None
         real=world,
         robot=Robot(L_FOOTPRINT.copy()),
         start=np.array(start, dtype=float),
-        camera=CameraSpec(noise_std=noise),
+        camera=CameraSpec(noise_std=noise, margin=0.0),  # pixel = map mm: the tests index pixels
         backend=BackendSpec(settings={"sim": SimSettings(**sim)}),
     )
 

@@ -249,9 +249,9 @@ def passages_figure(exp: Any, colors: Mapping[str, str], scenario: Any = None,
             ax = axes[r, c]
             frame = frames.get((name, pname))
             if frame is not None and scenario is not None:
-                # The sim camera may see past the map (camera.margin, whole pixels).
-                cam = scenario.camera
-                pad = getattr(cam, "margin_px", 0) / cam.px_per_mm
+                # The sim camera sees past the map (camera.margin) by as much on every
+                # side: the image's extent follows from its size, whatever made it.
+                pad = (frame[0].shape[1] / scenario.camera.px_per_mm - scenario.real.width * MM_PER_M) / 2
                 ax.imshow(frame[0], origin="lower", extent=(-pad, scenario.real.width * MM_PER_M + pad, -pad,
                                                             scenario.real.height * MM_PER_M + pad),
                           interpolation="nearest", zorder=0)

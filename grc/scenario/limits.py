@@ -190,7 +190,7 @@ def check_budget(spec: Any) -> None:
     pixels = (m.width * 1000 * c.px_per_mm) * (m.height * 1000 * c.px_per_mm)
     _at_most(pixels, MAX_CAMERA_PIXELS, "camera.px_per_mm", "a camera frame's pixels", "MAX_CAMERA_PIXELS")
     # The margin adds pixels on every side (a 1e6 m margin was a 10^18-pixel frame).
-    pad = 2 * c.margin * 1000 * c.px_per_mm
+    pad = 2 * c.view_margin * 1000 * c.px_per_mm
     pixels = (m.width * 1000 * c.px_per_mm + pad) * (m.height * 1000 * c.px_per_mm + pad)
     _at_most(pixels, MAX_CAMERA_PIXELS, "camera.margin", "a camera frame's pixels with the margin",
              "MAX_CAMERA_PIXELS")

@@ -144,14 +144,14 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
 
     backend = _backend(spec.backend, backends)
     # A backend whose camera is real says so (``RENDERED_CAMERA = False`` on its settings).
-    require(spec.camera.margin == 0 or getattr(backends[backend.name], "RENDERED_CAMERA", True), "camera.margin",
+    require(not spec.camera.margin or getattr(backends[backend.name], "RENDERED_CAMERA", True), "camera.margin",
             f"is a setting of the sim's rendered camera; backend {backend.name!r} has a real camera (its view is "
             "where it is mounted): remove camera.margin")
 
     resolved = to_mapping(spec)
     if not resolved["overrides"]:
         del resolved["overrides"]  # recorded only when there are any: plain scenarios keep their sha256
-    if resolved["camera"]["margin"] == 0:
+    if resolved["camera"]["margin"] is None:
         del resolved["camera"]["margin"]  # likewise: a scenario without a camera margin keeps its sha256
     resolved["backend"] = {"name": backend.name, **{k: to_mapping(v) for k, v in backend.settings.items()}}
     resolved["materials"] = {k: to_mapping(v) for k, v in materials.items()}

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -37,12 +37,14 @@ class CameraSpec:
     noise_floor_frames : int
         Frames of the undeformed scene taken before each execution to calibrate the
         segmentation and the noise floor of the area measurement, count (>= 1).
-    margin : float
+    margin : float or None
         The sim camera's view past the map on every side, metres (>= 0, finite; rounded
         to whole pixels). Foam a push shifts past the map's edge stays in view, as a
-        real camera sees the table round the blocks. Sim only: a real camera's view is
-        where it is mounted (``backend.pr2.calibration``), and the PR2 backend refuses
-        a margin. 0 (the default) images exactly the map.
+        real camera sees the table round the blocks. ``None`` (the default): the sim's
+        ``DEFAULT_MARGIN``, 20 mm, more than the deformable foam shifts past an edge
+        (xpbd: up to 18 mm on scenarios/quick.yaml, whose blocks touch the map's edge);
+        0 images exactly the map. Sim only: a real camera's view is where it is mounted
+        (``backend.pr2.calibration``), and the PR2 backend refuses a margin other than 0.
     """
 
     px_per_mm: float = 1.0
@@ -51,23 +53,30 @@ class CameraSpec:
     robot_bgr: tuple[int, int, int] = (90, 80, 70)
     background_bgr: tuple[int, int, int] = (225, 225, 225)
     noise_floor_frames: int = 5
-    margin: float = 0.0
+    margin: float | None = None
+
+    DEFAULT_MARGIN: ClassVar[float] = 0.02
 
     def __post_init__(self):
         require(self.px_per_mm > 0, "px_per_mm", f"must be > 0, got {self.px_per_mm}")
         require(self.noise_std >= 0, "noise_std", f"must be >= 0, got {self.noise_std}")
         require(self.noise_floor_frames >= 1, "noise_floor_frames", "must be >= 1")
         # (NaN fails ">= 0"; infinity is refused by name before the budget multiplies it)
-        require(self.margin >= 0 and math.isfinite(self.margin), "margin",
+        require(self.margin is None or (self.margin >= 0 and math.isfinite(self.margin)), "margin",
                 f"must be a finite number of metres >= 0, got {self.margin}")
         for name in ("foam_bgr", "robot_bgr", "background_bgr"):
             require(all(0 <= c <= 255 for c in getattr(self, name)), name, "channels must be in 0..255")
 
     @property
+    def view_margin(self) -> float:
+        """The sim camera's margin, metres: ``margin``, or ``DEFAULT_MARGIN`` when unset."""
+        return self.DEFAULT_MARGIN if self.margin is None else self.margin
+
+    @property
     def margin_px(self) -> int:
-        """``margin`` in whole pixels, as the sim camera draws it (the one rounding rule:
-        the backend's calibration and the report's figures both read it here)."""
-        return int(round(self.margin * 1000.0 * self.px_per_mm))
+        """``view_margin`` in whole pixels, as the sim camera draws it (the one rounding
+        rule: the backend's calibration and the pixel budget both read it here)."""
+        return int(round(self.view_margin * 1000.0 * self.px_per_mm))
 
 
 @dataclass(frozen=True)

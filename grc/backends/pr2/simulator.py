@@ -19,6 +19,8 @@ What it pretends to be
 - A backend's move is one blocking call with no intermediate poses, so while it runs the
   simulated PR2 publishes nothing (as if TF and the camera were delayed), then the pose
   reached. A real PR2 reports its pose all along; the backend copes with both.
+- Its camera images exactly the map (``camera.margin`` 0 unless the scenario sets one),
+  which is what the backend's ``calibration: ideal`` takes a PR2's camera to see.
 - Lifting: a command that holds the body more than ``PLANE_TOLERANCE`` above the plane
   lifts it off the foam (the backend is not called; TF follows the commands). A planar
   command while lifted lowers it: back where it was lifted, or at the scenario start,
@@ -45,7 +47,7 @@ import contextlib
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Iterator
 
 import numpy as np
@@ -402,6 +404,10 @@ def _make(scenario, backend, settings, start, seed, options) -> SimPR2:
         if backend is None:
             from grc.backends import make_backend
 
+            if scenario.camera.margin is None:
+                # Its camera images exactly the map, as calibration 'ideal' takes a
+                # PR2's camera to (the sim's own default sees 20 mm past it).
+                scenario = replace(scenario, camera=replace(scenario.camera, margin=0.0))
             backend = make_backend("sim", scenario)
     if backend is None:
         raise BackendError("simulated PR2: give a scenario or a backend")
