@@ -222,8 +222,8 @@ def test_camera_cost_follows_the_foam_per_state():
     path (the quick scenario's narrowed gap, open loop) and comes back with it."""
     cam, compressed, pen = camera_and_truth(load(QUICK), CORRELATION_PATH)
     assert compressed.max() > 300 and abs(compressed[-1]) < 20  # it dented and recovered
-    assert np.corrcoef(cam, compressed)[0, 1] >= 0.8  # measured 0.86
-    assert np.corrcoef(cam, pen)[0, 1] >= 0.6  # measured 0.68: carried foam is not compressed
+    assert np.corrcoef(cam, compressed)[0, 1] >= 0.8  # measured 0.940 (0.86 with the glue before)
+    assert np.corrcoef(cam, pen)[0, 1] >= 0.6  # measured 0.79: carried foam is not compressed
 
 
 def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -248,10 +248,13 @@ def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
 def test_camera_versus_the_foam_in_view_reaches_099():
     """The camera measures the foam it sees: per state its cost correlates >= 0.99 with
     the area lost inside the image (the blocks' outlines clipped to the map; measured
-    0.999). Against ``compressed_mm2``, which also counts foam outside the image, only
-    0.86: the glue (``Material.glue`` = 1) lets block L, whose rest outline reaches the
-    map's edge, shift as a whole up to 18 mm past it, where no camera pixel sees it.
-    (Not a fold: the outlines do not cross themselves on this path.)"""
+    0.9993). Against ``compressed_mm2``, which also counts foam outside the image, 0.940:
+    block L, whose rest outline reaches the map's edge, pushed 23 mm at its side,
+    shifts past it (up to 15.9 mm), where no camera pixel sees it. The bonded glue's
+    force is capped (``FoamMaterial.glue_strain``): beyond a 10 mm mean displacement it
+    holds no harder, so a deep push still shifts a block (uncapped: 9.4 mm, 0.977; the
+    glue before, a third and linear: 18 mm, 0.86). (Not a fold: the outlines do not
+    cross themselves on this path.)"""
     scenario = load(QUICK)
     backend = SimBackend(scenario, model="xpbd")
     colour = np.array(scenario.camera.foam_bgr)
@@ -260,25 +263,26 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     lo, hi = np.zeros(2), np.array([scenario.real.width, scenario.real.height]) * 1e3
     in_view = lambda x: sum(signed_area(clip_to_box(x[loop], lo, hi)) for loop in engine.boundary_loops)
     reference, area0 = foam(backend.reset(3).image), in_view(engine.rest)
-    cam, seen, compressed = [], [], []
+    cam, seen, compressed, past = [], [], [], 0.0
     for state in CORRELATION_PATH:
         backend.move_to(state)
         frame = backend.capture()
         cam.append(reference - foam(frame.image))
         seen.append(area0 - in_view(engine.positions()))
         compressed.append(frame.truth["compressed_mm2"])
+        past = max(past, -float(engine.positions()[engine.boundary_loops[0], 0].min()))
     assert max(seen) > 300  # it dented
     assert np.corrcoef(cam, seen)[0, 1] >= 0.99
-    assert np.corrcoef(cam, compressed)[0, 1] < 0.95  # the off-image foam, as the docstring says
-    assert engine.positions()[engine.boundary_loops[0], 0].min() < -5.0  # block L past the map's edge (x = 0)
+    assert np.corrcoef(cam, compressed)[0, 1] < 0.97  # the off-image foam, as the docstring says
+    assert past > 5.0  # block L past the map's edge (x = 0)
 
 
 @pytest.mark.parametrize("name", ["paper", "deep"])
 def test_camera_versus_truth_on_the_paper_and_deep_paths_reaches_099(name):
     """The issue's criterion on the scenarios it is about: the planner's path open loop,
-    per state, camera cost against ``compressed_mm2`` (measured 0.992 paper, 0.9985
+    per state, camera cost against ``compressed_mm2`` (measured 0.9984 paper, 0.9988
     deep; pymunk 0.998 on paper). Their blocks at the map's edges barely shift out of
-    view there (against the foam in view: 0.998, 0.9997)."""
+    view there."""
     from grc.plan import plan_scenario
 
     scenario = load(ROOT / "scenarios" / f"{name}.yaml")

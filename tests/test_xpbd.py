@@ -35,7 +35,10 @@ HEIGHT = 50.0
 PUSH_BLOCK = np.array([[-40.0, -100.0], [40.0, -100.0], [40.0, -20.0], [-40.0, -20.0]])
 PUSH_START = np.array([15.0, 0.0, 0.0])
 PENETRATION_TOL = 0.01  # mm: vertices are put 1e-3 mm outside the robot
-BONDED = 3.0  # glue: a block bonded over its footprint, k = 3 mu / H (solver.base_shear_stiffness)
+BONDED = 1.0  # glue: a block bonded over its footprint, k = 3 mu / H (solver.base_shear_stiffness)
+# The glue before round 5: a third of the bonded foundation, its force not capped.
+SOFT_LINEAR = FoamMaterial(glue=1.0 / 3.0, glue_strain=np.inf)
+UNCAPPED = FoamMaterial(glue_strain=np.inf)  # bonded, the force growing without bound
 FEW = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
@@ -148,11 +151,14 @@ def test_build_mesh_concatenates_blocks_with_global_indices():
 
 @pytest.fixture(scope="module")
 def push_series():
-    """Push the flat edge 5..50 mm into the pinned block, then withdraw and settle."""
+    """Push the flat edge 5..50 mm into the pinned block, settling at each depth (the
+    reaction 5 substeps after a move is below equilibrium, the more so the deeper: 79
+    against 102 N at 50 mm), then withdraw and settle."""
     engine = push_engine()
     rows = []
     for depth in range(5, 55, 5):
         engine.move(np.array([15.0, -float(depth)]), 0.0, 1)
+        engine.settle(200)
         rows.append({"depth": depth, "force": float(engine.reaction_force()[1]), "area": engine.displaced_area(),
                      "min_area": float(engine.signed_areas().min()), "penetration": penetration(engine),
                      "finite": bool(np.all(np.isfinite(engine.positions())))})
@@ -255,17 +261,20 @@ def test_gap_recovers(gap_run):
     assert left < 1.0
 
 
-def test_self_contact_keeps_the_surface_from_folding_into_its_block(gap_run):
-    """Without self-contact the gap drag folds boundary vertices up to 3.6 mm into their
-    own block (8 of 44 moves); with it, less deep and fewer. Not to zero: a vertex can
-    cross a skin triangle crushed thin in one iteration and is then not tested (2.7 mm,
-    5 of 44 moves, measured)."""
+def test_the_gap_drag_does_not_fold_the_surface_into_its_block(gap_run):
+    """With the capped bonded glue no boundary vertex of the gap drag ends inside its own
+    block (measured 0 mm, with or without self-contact); the glue before (a third of it,
+    linear) left them up to 2.7 mm inside (5 of 44 moves), 3.6 mm without self-contact."""
     rows, _ = gap_run
-    off, _ = drag_through_gap(XpbdSettings(self_contact=False))
-    on_depth, off_depth = max(r["self_overlap"] for r in rows), max(r["self_overlap"] for r in off)
-    assert off_depth > 1.0  # the fold is real without it
-    assert on_depth < 0.8 * off_depth
-    assert sum(r["self_overlap"] > 0 for r in rows) < sum(r["self_overlap"] > 0 for r in off)
+    assert max(r["self_overlap"] for r in rows) < 1.0
+
+
+def test_self_contact_keeps_a_wandering_surface_from_folding_into_its_block():
+    """Random walks through the gap (``random_gap_walk``): without self-contact more moves
+    end with the outline crossing itself, and deeper (seeds 0-4 measured below)."""
+    on = [d for seed in range(5) for d in random_gap_walk(seed, XpbdSettings(), depths=True)[1]]
+    off = [d for seed in range(5) for d in random_gap_walk(seed, XpbdSettings(self_contact=False), depths=True)[1]]
+    assert sum(d > 0 for d in on) < sum(d > 0 for d in off)
 
 
 def run_self_contact(engine: XpbdFoam, x: np.ndarray, work: int = 100) -> int:
@@ -342,34 +351,91 @@ def test_a_wandering_turning_robot_in_the_gap_keeps_the_foam_sound(steps):
     assert residual(engine) < 1.0
 
 
-def random_gap_walk(seed: int, settings: XpbdSettings) -> float:
+def random_gap_walk(seed: int, settings: XpbdSettings, material: FoamMaterial = FoamMaterial(),
+                    depths: bool = False):
     """45 random moves through the 10 mm gap, up to 10 mm off centre and turned up to
-    0.3 rad; then straight, out of the gap, settled. Returns the residual, mm."""
+    0.3 rad; then straight, out of the gap, settled. Returns ``(faults, per-move
+    self-overlaps)`` (those only with ``depths``), where ``faults`` lists what made the
+    walk fold or fling (``walk_faults``), empty when it stayed sound."""
     rng = np.random.default_rng(seed)
     a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
-    engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(), ROBOT, settings)
+    engine = XpbdFoam([a, a + [90.0, 0.0]], material, ROBOT, settings)
     pose = np.array([15.0, -60.0, 0.0])
+    faults: list[str] = []
+    overlaps: list[float] = []
+
+    def moved(goal, turn) -> bool:
+        try:
+            engine.move(goal, turn, 1)
+        except BackendError as e:  # flung past max_displacement, or not finite
+            faults.append(str(e))
+            return False
+        faults.extend(walk_faults(engine))
+        if depths:
+            overlaps.append(self_overlap(engine))
+        return True
+
     engine.reset(pose)
     for _ in range(45):
         goal = pose + [rng.uniform(-5, 5), rng.uniform(-1, 6), rng.uniform(-0.15, 0.15)]
         goal[0], goal[2] = np.clip(goal[0], 5.0, 25.0), np.clip(goal[2], -0.3, 0.3)
-        engine.move(goal[:2], goal[2] - pose[2], 1)
+        if not moved(goal[:2], goal[2] - pose[2]):
+            return faults, overlaps
         pose = engine.pose()
     while abs(pose[2]) > 1e-9:
-        engine.move(pose[:2], float(np.clip(-pose[2], -0.05, 0.05)), 1)
+        if not moved(pose[:2], float(np.clip(-pose[2], -0.05, 0.05))):
+            return faults, overlaps
         pose = engine.pose()
-    engine.move(np.array([15.0, pose[1]]), 0.0, 1)
-    for y in np.arange(pose[1] + 5.0, 200.0, 5.0):
-        engine.move(np.array([15.0, y]), 0.0, 1)
+    for y in np.r_[pose[1], np.arange(pose[1] + 5.0, 200.0, 5.0)]:
+        if not moved(np.array([15.0, y]), 0.0):
+            return faults, overlaps
     engine.settle(400)
-    return residual(engine)
+    if residual(engine) >= 1.0:
+        faults.append(f"{residual(engine):.1f} mm from rest once settled")
+    return faults, overlaps
+
+
+def walk_faults(engine: XpbdFoam) -> list[str]:
+    """What is unsound after a move: a triangle inverted (a fold), a vertex inside the
+    robot, one block 0.5 mm or more inside another."""
+    faults = []
+    if engine.signed_areas().min() <= 0.0:
+        faults.append(f"{int((engine.signed_areas() <= 0).sum())} triangles inverted")
+    if penetration(engine) >= PENETRATION_TOL:
+        faults.append(f"{penetration(engine):.2f} mm inside the robot")
+    if block_overlap(engine) >= 0.5:
+        faults.append(f"blocks {block_overlap(engine):.1f} mm into each other")
+    return faults
+
+
+@pytest.mark.parametrize("seeds", [range(0, 10), range(10, 20), range(20, 30), range(30, 40)])
+def test_random_walks_through_the_gap_neither_fold_nor_fling(seeds):
+    """The glue's robustness criterion: of 40 random walks through the 10 mm gap none
+    folds or flings a vertex: after every move no triangle inverted, nothing inside the
+    robot, no block 0.5 mm into the other, no vertex past ``max_displacement`` (200 mm,
+    the engine stops), and < 1 mm from rest once the robot has left and the foam
+    settled. Measured 0 of 200 (seeds 0-199); with the bonded glue not capped
+    (``glue_strain = inf``) 26 of 40 fail, with the glue before (a third, linear) 0 of 160."""
+    failed = {seed: f for seed in seeds if (f := random_gap_walk(seed, XpbdSettings())[0])}
+    assert not failed
+
+
+def test_the_uncapped_bonded_glue_folds_and_flings_random_walks():
+    """Why the glue's force is capped: bonded and linear, walks fold (seed 0: inverted
+    triangles, 43 mm left folded once settled), push one block into the other (seed 1:
+    36 mm) and fling a vertex 844 mm (seed 3), also with 8 untangling passes."""
+    for seed in (0, 1, 3):
+        assert random_gap_walk(seed, XpbdSettings(), UNCAPPED)[0], seed
+        assert not random_gap_walk(seed, XpbdSettings())[0], seed
 
 
 def test_self_contact_undoes_the_fold_a_random_walk_left():
-    """Of 120 such walks (seeds 1000-1119) one stayed folded without self-contact (seed
-    1091: 53 mm left, the outline crossing itself) and none with it."""
-    assert random_gap_walk(1091, XpbdSettings()) < 1.0
-    assert random_gap_walk(1091, XpbdSettings(self_contact=False)) > 10.0
+    """With the glue before (a third of the bonded one, linear), of 120 such walks (seeds
+    1000-1119) one stayed folded without self-contact (seed 1091: 53 mm left, the
+    outline crossing itself) and none with it (a triangle inverted in passing, healed)."""
+    settled = lambda faults: not any("once settled" in f for f in faults)  # noqa: E731
+    assert settled(random_gap_walk(1091, XpbdSettings(max_untangle=2), SOFT_LINEAR)[0])
+    assert not settled(random_gap_walk(1091, XpbdSettings(max_untangle=2, self_contact=False), SOFT_LINEAR)[0])
 
 
 def test_squeezed_neighbours_touch_without_interpenetrating():
@@ -419,7 +485,9 @@ def test_plowing_carries_the_foam_ahead_of_a_flat_front():
         x = engine.positions()
         caught = centre & (engine.rest[:, 1] <= front)
         assert np.all(x[caught, 1] >= front - PENETRATION_TOL)  # carried ahead of the front
-        assert np.max(x[:, 1] - prev[:, 1]) < 5.0 + 1.0  # nothing outruns the robot
+        # Nothing outruns the robot: at most a vertex beside its corner bulging 1.2 mm
+        # ahead of it (measured 6.17 mm in a 5 mm move).
+        assert np.max(x[:, 1] - prev[:, 1]) < 5.0 + 1.5
         prev = x
     assert residual(engine) > 80.0  # plowed, not left in place
 
@@ -521,10 +589,12 @@ def test_energy_does_not_grow_while_the_robot_holds_still():
     energies = np.array(energies)
     assert energies[0] > 0.1  # J: a 30 mm push stores real energy
     # 2,000 substeps held still: the energy falls to its constrained minimum and stays
-    # there (Gauss-Seidel wobble below 1e-5 of it), no drift, still falling at the end.
+    # there, no drift. Gauss-Seidel wobble below 5e-5 of it: where the glue's force is
+    # capped the iterates cycle (measured 2.3e-5 of it, period 120 substeps; 5e-8
+    # uncapped).
     assert energies[1:].max() <= energies[0]
-    assert np.ptp(energies[5:]) < 1e-5 * energies[0]
-    assert np.all(np.diff(energies[-10:]) <= 0.0)
+    assert np.ptp(energies[5:]) < 5e-5 * energies[0]
+    assert energies[-20:].max() <= energies[-40:-20].max()
     engine.move(np.array([15.0, 20.0]), 0.0, 1)
     engine.settle(200)
     assert engine.energy() < 1e-3 * energies[-1]
@@ -601,30 +671,17 @@ def test_health_reports_the_planted_faults_of_awake_blocks_only():
     assert h.worst == -1 and h.deepest == -1 and h.inverted.tolist() == [0] and not h.finite
 
 
-def test_the_bonded_glue_folds_the_gap_drag_unless_untangling_runs_to_the_end():
-    """With the bonded glue (``glue = 3``) two untangling passes leave the 10 mm gap drag
-    folded (measured 28-34 mm left, inverted triangles); passes until the floor and the
-    contacts find nothing (``max_untangle = 8``) leave it sound and recovered (0 mm)."""
-    a = np.array([[-85.0, 0.0], [-5.0, 0.0], [-5.0, 80.0], [-85.0, 80.0]])
-
-    def drag(settings: XpbdSettings) -> tuple[float, float]:
-        engine = XpbdFoam([a, a + [90.0, 0.0]], FoamMaterial(glue=BONDED), ROBOT, settings)
-        engine.reset(np.array([15.0, -70.0, 0.0]))
-        smallest = np.inf
-        for y in np.arange(-65.0, 155.0, 5.0):
-            engine.move(np.array([15.0, y]), 0.0, 1)
-            smallest = min(smallest, float(engine.signed_areas().min()))
-        engine.settle(400)
-        return smallest, residual(engine)
-
-    fixed_area, fixed_left = drag(XpbdSettings())
-    full_area, full_left = drag(XpbdSettings(max_untangle=8))
-    assert fixed_area <= 0.0 or fixed_left > 5.0
-    assert full_area > 0.0 and full_left < 1.0
+def test_the_bonded_glue_needs_untangling_to_the_end():
+    """With two untangling passes (the fixed number before round 5) the capped bonded
+    glue folds 1 of 240 random walks (seed 180: a triangle inverted in passing); passes
+    until the floor and the contacts find nothing (``max_untangle = 8``) keep all 240
+    sound."""
+    assert random_gap_walk(180, XpbdSettings(max_untangle=2))[0]
+    assert not random_gap_walk(180, XpbdSettings())[0]
 
 
 def rigidly_moved_energy(shift: np.ndarray, turn: float) -> tuple[float, XpbdFoam]:
-    """A bonded 80 x 80 mm block (``glue = 3``), every vertex moved rigidly (turned by ``turn`` rad about
+    """A bonded 80 x 80 mm block (``glue = 1``), every vertex moved rigidly (turned by ``turn`` rad about
     the centroid, then shifted by ``shift`` mm): its energy, J (the triangles store none)."""
     engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(glue=BONDED), ROBOT)
     centre = engine.rest.mean(axis=0)
@@ -634,13 +691,38 @@ def rigidly_moved_energy(shift: np.ndarray, turn: float) -> tuple[float, XpbdFoa
     return engine.energy(), engine
 
 
-@pytest.mark.parametrize("shift", [0.5, 2.0, 5.0])
+@pytest.mark.parametrize("shift", [0.5, 2.0, 5.0, 10.0, 15.0, 40.0])
 def test_a_rigid_shift_of_a_glued_block_costs_the_base_shear_of_its_footprint(shift):
     """Closed form of the glue (``solver.base_shear_stiffness``): a rigid shift ``d`` of a
-    block bonded over its footprint ``A`` stores ``k A d^2 / 2``, ``k = 3 mu / H``."""
+    block bonded over its footprint ``A`` stores ``k A d^2 / 2``, ``k = 3 mu / H``, up to
+    the reach ``r = glue_strain H / 3`` (10 mm), and beyond it ``k A r (d - r / 2)``: the
+    force stays ``k A r`` (the base's shear plateau)."""
     energy, _ = rigidly_moved_energy(np.array([shift, 0.0]), 0.0)
     mu = E_PA / (2 * 1.3) * 1e-3  # kg / (mm s^2)
-    assert energy == pytest.approx(0.5 * (3 * mu / HEIGHT) * 6400.0 * shift**2 * 1e-6, rel=1e-9)
+    k, r = 3 * mu / HEIGHT, 0.6 * HEIGHT / 3
+    expected = 0.5 * k * 6400.0 * shift**2 if shift <= r else k * 6400.0 * r * (shift - 0.5 * r)
+    assert energy == pytest.approx(expected * 1e-6, rel=1e-9)
+
+
+def glue_pull(shift: float, strain: float) -> float:
+    """How far one substep pulls a bonded 80 x 80 mm block back after a rigid shift of
+    ``shift`` mm (at rest, the robot away: only the glue acts), mm."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(glue_strain=strain), ROBOT)
+    engine.reset(np.array([15.0, 300.0, 0.0]))
+    engine._x = engine.rest + [shift, 0.0]
+    engine._awake[:] = True
+    engine.settle(1)
+    return shift - float((engine.positions() - engine.rest)[:, 0].mean())
+
+
+def test_the_glue_pulls_no_harder_beyond_its_reach():
+    """The glue's force grows with the shift up to the reach (``glue_strain H / 3``, 10
+    mm) and stays there: the pull of one substep at 5 mm is half that at 10 mm, at 20 and
+    40 mm the same as at 10; uncapped it keeps growing (4x at 40 mm)."""
+    at = {d: glue_pull(d, 0.6) for d in (5.0, 10.0, 20.0, 40.0)}
+    assert at[5.0] == pytest.approx(0.5 * at[10.0], rel=0.02)
+    assert at[20.0] == pytest.approx(at[10.0], rel=0.02) and at[40.0] == pytest.approx(at[10.0], rel=0.02)
+    assert glue_pull(40.0, np.inf) == pytest.approx(4.0 * at[10.0], rel=0.02)
 
 
 def test_a_rigid_turn_of_a_glued_block_costs_the_base_shear_of_its_polar_moment():

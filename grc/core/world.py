@@ -46,8 +46,9 @@ class Material:
     table_friction : float
         Foam-table Coulomb coefficient, dimensionless (>= 0, xpbd; physically tiny).
     glue : float
-        Stiffness of the glue holding the block to the table, in units of
-        ``mu / block height`` per unit footprint (>= 0, xpbd; 0: not glued, free to slide).
+        Stiffness of the glue holding the block to the table, as a fraction of a block
+        bonded over its footprint (its base shear, ``3 mu / block height`` per unit
+        footprint): 1 bonded, 0 not glued, free to slide (>= 0, xpbd).
     """
 
     sensitivity: float = 1.0

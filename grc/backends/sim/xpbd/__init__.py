@@ -41,38 +41,38 @@ The model
   vertex inside one of its own block's skin triangles (the triangle on a boundary
   edge) is pushed back out through that edge (self-contact: the surface does not fold
   through itself).
-- The glue (``FoamMaterial.glue``): the real blocks are glued to an acrylic sheet, so
-  they compress but do not shift, and spring back. Each vertex has a zero-length
-  tether to its rest position, a foundation of stiffness ``glue * mu / H`` per mm^2 of
-  footprint. Its scale: a layer of height ``H`` glued at its base and sheared with a
-  free top has a parabolic displacement profile whose mean is held by ``3 mu / H`` per
-  unit area (the thin-layer limit). That parabola is the least shear energy any
-  profile with a still base and a free top has for a given mean, so ``3 mu / H`` is
-  the *softest* foundation a base-glued block can have (a flatter profile, all the
-  shear near the base, is stiffer), not an upper bound. The default ``glue = 1`` is
-  softer than that: it adds 20-30 % to a full-width push at 10 mm and makes a dent
-  recover to < 1 mm once the robot leaves, which a friction model of the glue cannot
-  (friction holds a dent where it is), but it lets a block shift as a whole (Limits).
-  With ``glue = 3`` (``2.5``) the 10 mm gap drag folds: triangles invert where the
-  robot's front corner drags the block's surface along its side, and 34 (21) mm stay
-  folded; 2 leaves one triangle inverted in passing, then recovers.
-  The bonded value ``glue = 3`` (``solver.base_shear_stiffness``: derivation, rigid
-  shift and turn energies and the 47 mm decay length of a push, all tested) was tried
-  as the default and not kept. What it moved: the gap drag stays sound once the
-  untangling passes run until the floor and contacts find nothing (``max_untangle`` 8,
-  tested; two passes fold it); the outer quarter of a block in the gap drag moves 55
-  mm at most, 12.6 mm on average (73 and 22 mm at ``glue = 1``); block L of the quick
-  scenario goes 9-10 mm past the map's edge (18), camera vs ``compressed_mm2`` 0.96 on
-  its planned path (0.78), 0.975 on the quick gap path (0.86); the paper path's
-  correlation 0.9986 (0.992), deep 0.9996 (0.9985); paper.yaml cost vs open loop 0.796
-  zero-step, 0.583 one-step. But random walks through the 10 mm gap (off centre,
-  turning) fold or fling a vertex: 6 of 12 at ``j_min`` 0.25 and 8 passes, 0 of 12
-  at ``j_min`` 0.4, and then 3 of 40 at 8 passes, and hypothesis found a mild walk
-  (3 mm off centre, 0.14 rad) that fails even at 16 passes and ``j_min`` 0.4; at
-  ``glue = 1`` 0 of 120 fail. The blocks held in place are crushed harder beside the
-  robot, at the floor, where the Gauss-Seidel contact and floor passes do not always
-  find a consistent state. So ``glue = 1`` stays until the contact solve is robust
-  there (a densification energy instead of the hard floor is the next thing to try).
+- The glue (``FoamMaterial.glue``, ``glue_strain``): the real blocks are glued to an
+  acrylic sheet, so they compress but do not shift, and spring back. Each vertex has a
+  zero-length tether to its rest position, a foundation of stiffness ``glue * 3 mu / H``
+  per mm^2 of footprint. Its scale (``solver.base_shear_stiffness``): a layer of height
+  ``H`` glued at its base and sheared with a free top has a parabolic displacement
+  profile whose mean is held by ``3 mu / H`` per unit area (the thin-layer limit). That
+  parabola is the least shear energy any profile with a still base and a free top has
+  for a given mean, so ``3 mu / H`` is the *softest* foundation a base-glued block can
+  have, and ``glue = 1`` (bonded) is the default. Its force is capped: past a mean
+  displacement of ``glue_strain H / 3`` (10 mm at the default base shear strain 0.6) it
+  holds no harder (``solver.glue_reach``; the tether's multiplier is clamped, tested
+  against the closed-form energy and the pull beyond the reach). Why: the linear bonded
+  glue, pulling each vertex straight back to a rest position the robot now covers, with
+  a force that grows without bound (at 45 mm, 31 kPa of base shear, more than ``E``),
+  folds and flings the foam where the robot crushes it deep: of 40 random walks through
+  the 10 mm gap (``tests/test_xpbd.py::random_gap_walk``) 26 fail with it, against 0 of
+  240 capped. The cap is the foam's own limit: open-cell foam's shear stress stops
+  growing with strain once its cell walls buckle, and a base shear strain ``3 u / H`` of
+  0.6 is well into that; its value is a modelling choice, measured (of 40 walks): 0
+  fail at 0.3, 0.6 and 1.2 (0 of 200 at 0.6 and 1.2), 6 of 80 at 1.8. What else was
+  tried against the folds, glue linear and bonded (fail of 40 walks): a densification
+  constraint before the floor (a compliant ``det F >= j`` at 0.5 or 0.7, 5 or 30 times
+  ``E``) 17-36 (29 without); ``j_min`` 0.4 11, 0.1 40; 8 iterations 20; half the
+  travel per substep 20; robot-foam friction 0 24; more velocity damping (0.3, 0.6) 18,
+  38; heavier mass scaling (``kh`` 0.2) 3, with ``j_min`` 0.4 2 of 240, but the
+  reaction after a move is then out of equilibrium (75 N at 10 mm where the settled
+  value is 27). The capped glue leaves the foam sound in the 10 mm gap drag (no
+  triangle inverted, no vertex inside its own block, 0 mm left once settled), and the
+  closed-form tests (rigid shift and turn under the reach, the 47 mm decay length of a
+  2 mm push) are the bonded block's. What it costs: a deep push still shifts a block
+  (block L of the quick scenario goes 15.9 mm past the map's edge on the quick gap
+  path, 18 with the glue before, 9.4 uncapped), see Limits.
 - Table friction (``FoamMaterial.table_friction``): Coulomb friction with the table at
   position level, static and kinetic, once per substep (in the last iteration, before
   the contacts): a vertex's slip over the substep is cut by ``mu N h^2 / m``, the
@@ -89,7 +89,9 @@ The model
   front rather than jumping round it, comes from contact inside every iteration with
   robot-foam friction and the glue.
 - Motion: per substep of ``h = 20 ms`` the robot moves at most 1 mm (any point, so
-  turning counts), 3 iterations plus 2 untangling passes (floor and contact only);
+  turning counts), 3 iterations plus 2 untangling passes (floor and contact only),
+  up to 8 while a pass still found a triangle below the floor or a contact deeper than
+  ``SKIN`` (with 2, 1 of 240 random walks folds a triangle in passing);
   after each move 5 substeps with the robot still; velocity damping 0.1 per substep.
 - Only blocks near the robot's swept disc, not yet back at rest, or touching those
   are simulated; a block away from the robot within 0.05 mm of rest is put exactly at
@@ -99,27 +101,27 @@ Limits
 ------
 - Self-contact tests boundary vertices against the skin triangles only: a vertex that
   crosses a skin triangle crushed thin within one iteration is not caught. In the 10 mm
-  gap drag boundary vertices still end up to 2.7 mm inside their own block (5 of 44
-  moves; 3.6 mm and 8 of 44 without self-contact); in 120 random walks through that gap
-  (10 mm off centre, turned up to 0.3 rad) 523 of 5,400 moves had an outline crossing
-  itself (886 without), slivers between edges two apart (an accordion), and every walk
-  recovered (without self-contact one stayed folded, 53 mm). It costs 6-20 % of the
-  paper path's physics.
-- The glue (``glue = 1``) lets a block shift as a whole: pushed 23 mm at its side,
-  block L of the quick scenario moves up to 18 mm at its far side, past the map's edge,
-  where the camera does not see it (camera vs ``compressed_mm2`` 0.86 on that path,
-  0.999 against the foam in view). ``glue = 3`` (the thin-layer foundation, which is
-  the softest a base-glued layer can be, see ``FoamMaterial``) gives 0.976 there but
-  folds the 10 mm gap drag (34 mm left, inverted triangles); 2 leaves a triangle
-  inverted in passing.
+  gap drag no boundary vertex ends inside its own block (with the glue before, a third
+  of the bonded one and linear: up to 2.7 mm, 5 of 44 moves); in 20 random walks
+  through that gap (10 mm off centre, turned up to 0.3 rad, seeds 0-19) 109 of 1,573
+  moves end with an outline crossing itself, up to 6.2 mm deep (210 and 6.9 mm without
+  self-contact), and every walk recovers (also without self-contact, 0 of 120). It
+  costs 6-20 % of the paper path's physics.
+- The glue's cap lets a block shift as a whole where the robot pushes it deep: pushed
+  23 mm at its side, block L of the quick scenario moves up to 15.9 mm past the map's
+  edge on the quick gap path (``tests/test_deep.py``), where the camera does not see
+  it: camera vs ``compressed_mm2`` 0.940 on that path, 0.961 on the quick scenario's
+  planned path, 0.9993 and 0.9990 against the foam in view (the glue before: 18 mm,
+  0.86, 0.78; bonded and uncapped, which folds: 9.4 mm, 0.977, 0.962).
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
   the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
   tuck under).
 - The robot moves at most ``max_travel`` (1 mm) per 20 ms substep, 50 mm/s: a faster
   ``max_speed`` (the default 0.1 m/s) takes the substeps it needs for contact, and the
   simulated time follows from them; a slower one is honoured (``move``'s ``duration``).
-- The reaction after a move (5 settle substeps) is about 2 N below equilibrium at a
-  10 mm full-width push (17.7 N against 19.6 N after 400 more substeps).
+- The reaction after a move (5 settle substeps) is below equilibrium, the more so the
+  deeper: a full-width push into the pinned block gives 23.5 N at 10 mm and 79 N at 50
+  mm, against 27.3 and 102 N after 200 more substeps.
 
 numba
 -----

@@ -13,7 +13,8 @@ polar ``R``. ``dC_H/dF`` is the cofactor of ``F``. A hard inequality ``det F >= 
 triangles.
 
 Each vertex also has a zero-length tether to its rest position (the glue to the acrylic
-sheet, see the package docstring) with compliance ``tether_alpha``.
+sheet, see the package docstring) with compliance ``tether_alpha``, its force capped at
+what it holds at ``tether_reach`` (the glued base's shear plateau).
 
 Kernels update ``x`` in place, Gauss-Seidel, and accumulate the XPBD multipliers in
 ``lam_*`` (reset to zero at the start of every substep by the caller).
@@ -183,18 +184,40 @@ def project_floor(x, w, tri, dminv, active, j_min):
 
 
 @cached_njit()
-def project_tethers(x, w, rest, tether_alpha, lam_t, active, inv_h2):
-    """One pass of zero-length tethers ``x_i - rest_i = 0`` (two constraints per vertex)."""
+def project_tethers(x, w, rest, tether_alpha, tether_reach, lam_t, active, inv_h2):
+    """One pass of zero-length tethers ``x_i - rest_i = 0`` (the glue), their force
+    growing with the distance from rest up to ``tether_reach[i]`` mm and constant beyond
+    (the glued base's shear plateau, package docstring; ``inf``: linear). The two
+    multipliers of a vertex (force times ``h^2``, a vector) are accumulated together and
+    their length clamped to ``reach / alpha``, what the tether holds at that distance.
+    """
     for k in range(active.shape[0]):
         i = active[k]
         if w[i] == 0.0 or tether_alpha[i] < 0.0:
             continue
         alpha = tether_alpha[i] * inv_h2
         denom = w[i] + alpha
-        for d in range(2):
-            dl = (-(x[i, d] - rest[i, d]) - alpha * lam_t[i, d]) / denom
-            lam_t[i, d] += dl
-            x[i, d] += w[i] * dl
+        lx = lam_t[i, 0] + (-(x[i, 0] - rest[i, 0]) - alpha * lam_t[i, 0]) / denom
+        ly = lam_t[i, 1] + (-(x[i, 1] - rest[i, 1]) - alpha * lam_t[i, 1]) / denom
+        cap = tether_reach[i] / alpha
+        n = math.sqrt(lx * lx + ly * ly)
+        if n > cap:
+            lx, ly = lx * (cap / n), ly * (cap / n)
+        x[i, 0] += w[i] * (lx - lam_t[i, 0])
+        x[i, 1] += w[i] * (ly - lam_t[i, 1])
+        lam_t[i, 0], lam_t[i, 1] = lx, ly
+
+
+def tether_energy(k: np.ndarray, reach: np.ndarray, d: np.ndarray) -> float:
+    """The glue's energy, kg mm^2 / s^2 (1e-6 J): per vertex ``k d^2 / 2`` up to ``reach``
+    and ``k reach (d - reach / 2)`` beyond (constant force ``k reach``); ``k`` (kg / s^2),
+    ``reach`` and the distances from rest ``d`` (mm) per vertex.
+
+    >>> tether_energy(np.array([2.0, 2.0]), np.array([1.0, np.inf]), np.array([3.0, 3.0]))
+    14.0
+    """
+    r = np.minimum(d, reach)
+    return float(np.sum(k * r * (d - 0.5 * r)))
 
 
 @cached_njit()

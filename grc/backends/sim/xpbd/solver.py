@@ -52,6 +52,17 @@ def base_shear_stiffness(mu, height: float):
     return 3.0 * mu / height
 
 
+def glue_reach(strain, height: float):
+    """How far (mm) a column's mean displacement goes before the glued base's shear stress
+    stops growing: the base shear strain of the bonded profile is ``3 u_bar / H``
+    (``base_shear_stiffness``), so ``u_bar = strain H / 3``.
+
+    >>> float(glue_reach(0.6, 50.0))
+    10.0
+    """
+    return np.asarray(strain, dtype=float) * height / 3.0
+
+
 @dataclass(frozen=True)
 class FoamMaterial:
     """One block's foam.
@@ -60,10 +71,13 @@ class FoamMaterial:
     ``poisson_ratio``: nu, 0 <= nu < 0.5. ``damping``: fraction of vertex velocity removed
     per substep (0..1). ``friction``: Coulomb coefficient robot-foam. ``table_friction``:
     Coulomb coefficient foam-table, on the real weight (``density``; package
-    docstring). ``glue``: the glue's foundation stiffness in units of ``mu / height``
-    per mm^2 of footprint (3: a block bonded over its footprint, ``base_shear_stiffness``;
-    package docstring; 0: not glued). ``density``: the real foam's density, kg/m^3 (table friction's normal
-    force; the simulated inertia is mass-scaled, see ``XpbdSettings.kh``).
+    docstring). ``glue``: the glue's foundation stiffness as a fraction of a block bonded
+    over its footprint (``base_shear_stiffness``, ``3 mu / height`` per mm^2; 1: bonded,
+    the default; 0: not glued). ``glue_strain``: the base shear strain past which the
+    glue holds no harder (its force is capped at a mean displacement of ``glue_strain
+    height / 3``, ``glue_reach``; ``inf``: linear; package docstring). ``density``: the
+    real foam's density, kg/m^3 (table friction's normal force; the simulated inertia
+    is mass-scaled, see ``XpbdSettings.kh``).
     """
 
     youngs_modulus: float = 30e3
@@ -72,6 +86,7 @@ class FoamMaterial:
     friction: float = 0.3
     table_friction: float = 0.5
     glue: float = 1.0
+    glue_strain: float = 0.6
     density: float = 30.0
 
 
@@ -84,9 +99,8 @@ class XpbdSettings:
     ``iterations``: solver iterations per substep. ``untangle``: extra passes of only
     the det floor and contact after them (opens triangles wrapped round robot
     corners); ``max_untangle``: up to this many while a pass still found a triangle
-    below the floor or a vertex deeper than ``SKIN`` in a contact (the default, equal to
-    ``untangle``, runs a fixed two: see the package docstring on the bonded glue, which
-    needs more). ``settle_steps``: substeps with the
+    below the floor or a vertex deeper than ``SKIN`` in a contact (8: with a fixed two,
+    1 of 240 random gap walks folds a triangle in passing). ``settle_steps``: substeps with the
     robot still after each move. ``kh``: mass scaling (see package docstring): a wave
     crosses ``kh`` of an element per substep. ``j_min``: the floor on ``det F``.
     ``corner_depth``: how deep a robot corner may be inside a block and still push its
@@ -105,7 +119,7 @@ class XpbdSettings:
     max_travel: float = 1.0
     iterations: int = 3
     untangle: int = 2
-    max_untangle: int = 2
+    max_untangle: int = 8
     settle_steps: int = 5
     kh: float = 0.35
     j_min: float = 0.25
@@ -157,9 +171,9 @@ class XpbdFoam:
             raise BackendError(f"xpbd: {len(polygons)} blocks but {len(self.materials)} materials")
         for m in self.materials:
             if not (m.youngs_modulus > 0 and 0 <= m.poisson_ratio < 0.5 and 0 <= m.damping < 1 and m.friction >= 0
-                    and m.table_friction >= 0 and m.glue >= 0 and m.density > 0):
+                    and m.table_friction >= 0 and m.glue >= 0 and m.glue_strain > 0 and m.density > 0):
                 raise BackendError(f"xpbd: bad material {m} (E > 0, 0 <= nu < 0.5, 0 <= damping < 1, "
-                                   "friction, table_friction, glue >= 0, density > 0)")
+                                   "friction, table_friction, glue >= 0, glue_strain > 0, density > 0)")
         if not (s.spacing > 0 and s.height > 0 and s.dt > 0 and s.max_travel > 0 and s.iterations >= 1
                 and s.untangle >= 0 and s.max_untangle >= 0 and s.settle_steps >= 0 and s.kh > 0 and 0 < s.j_min < 1 and s.corner_depth >= 0):
             raise BackendError(f"xpbd: bad settings {s}")
@@ -188,8 +202,9 @@ class XpbdFoam:
         self._dminv, area = cons.rest_shapes(mesh.rest, mesh.triangles)
         vol = area * s.height
         per_block = np.array([(*cons.lame(m.youngs_modulus, m.poisson_ratio), m.youngs_modulus * 1e-3,
-                               m.poisson_ratio, m.damping, m.friction, m.table_friction, m.glue, m.density)
-                              for m in self.materials]).reshape(-1, 9)
+                               m.poisson_ratio, m.damping, m.friction, m.table_friction, m.glue, m.density,
+                               m.glue_strain)
+                              for m in self.materials]).reshape(-1, 10)
         mu, lam, e, nu = per_block[mesh.tri_block, :4].T
         self._mu, self._lam, self._vol = mu, lam, vol
         self._alpha_d = 1.0 / (2.0 * mu * vol)
@@ -209,11 +224,12 @@ class XpbdFoam:
         self._w0 = 1.0 / mass
         self._w = self._w0.copy()
         vb = per_block[mesh.block]
-        # Foundation stiffness per mm^2 of footprint, glue x mu / H: glue = 3 is the bonded
-        # base (base_shear_stiffness), the default 1 a third of it (package docstring).
-        k_glue = vb[:, 7] * vb[:, 0] / s.height
+        # Foundation stiffness per mm^2 of footprint, glue x 3 mu / H (glue = 1: bonded,
+        # base_shear_stiffness), its force capped at glue_reach (the base's shear plateau).
+        k_glue = vb[:, 7] * base_shear_stiffness(vb[:, 0], s.height)
         self._tether_alpha = np.where(k_glue > 0, 1.0 / np.maximum(k_glue * vertex_area, 1e-300), -1.0)
         self._tether_k = np.where(k_glue > 0, k_glue * vertex_area, 0.0)
+        self._tether_reach = glue_reach(vb[:, 9], s.height)
         self._friction = vb[:, 5].copy()
         # Coulomb friction on the real weight N = rho_real g height (vertex area), as the
         # displacement its force gives the mass-scaled vertex over a substep:
@@ -289,9 +305,9 @@ class XpbdFoam:
         """Elastic (triangles and glue) plus kinetic energy, J."""
         e_tri = np.zeros(len(self.triangles))
         cons.triangle_energy(self._x, self.triangles, self._dminv, self._vol, self._mu, self._lam, e_tri)
-        d2 = ((self._x - self.rest) ** 2).sum(axis=1)
+        d = np.linalg.norm(self._x - self.rest, axis=1)
         kinetic = 0.5 * float(self._mass @ (self._v**2).sum(axis=1))
-        return 1e-6 * (float(e_tri.sum()) + 0.5 * float(self._tether_k @ d2) + kinetic)
+        return 1e-6 * (float(e_tri.sum()) + cons.tether_energy(self._tether_k, self._tether_reach, d) + kinetic)
 
     def outlines(self) -> list[np.ndarray]:
         """Each block's deformed outline ``(k, 2)``, mm, counter-clockwise."""
@@ -357,7 +373,7 @@ class XpbdFoam:
             pairs = np.stack([blocks[r], blocks[c]], axis=1).astype(np.int64)
             force = np.zeros(3)
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
-                     self._alpha_d, self._alpha_h, self._tether_alpha, self._friction, self._table_dx,
+                     self._alpha_d, self._alpha_h, self._tether_alpha, self._tether_reach, self._friction, self._table_dx,
                      self._damping, verts, tris, blocks,
                      pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
@@ -460,7 +476,7 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 
 
 @cached_njit()
-def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, friction, table_dx, damping,
+def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, tether_reach, friction, table_dx, damping,
              verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
              n_move, n_settle, h, iterations, untangle, max_untangle, j_min, corner_depth, n_blocks, cell, work,
              force_out):
@@ -503,7 +519,7 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
         while True:
             if it < iterations:
                 cons.project_triangles(x, w, tri, dminv, alpha_d, alpha_h, lam_d, lam_h, tris, inv_h2)
-                cons.project_tethers(x, w, rest, tether_alpha, lam_t, verts, inv_h2)
+                cons.project_tethers(x, w, rest, tether_alpha, tether_reach, lam_t, verts, inv_h2)
             for k in range(verts.shape[0]):
                 i = verts[k]
                 w_free[i] = 0.0 if held[i] else w[i]
