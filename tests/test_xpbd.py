@@ -269,12 +269,46 @@ def test_the_gap_drag_does_not_fold_the_surface_into_its_block(gap_run):
     assert max(r["self_overlap"] for r in rows) < 1.0
 
 
-def test_self_contact_keeps_a_wandering_surface_from_folding_into_its_block():
-    """Random walks through the gap (``random_gap_walk``): without self-contact more moves
-    end with the outline crossing itself, and deeper (seeds 0-4 measured below)."""
-    on = [d for seed in range(5) for d in random_gap_walk(seed, XpbdSettings(), depths=True)[1]]
-    off = [d for seed in range(5) for d in random_gap_walk(seed, XpbdSettings(self_contact=False), depths=True)[1]]
+def test_self_contact_keeps_a_wandering_surface_out_of_its_block():
+    """Random walks through the gap (``random_gap_walk``, seeds 0-4): with self-contact
+    no boundary vertex ends a move 1 mm inside its own block (measured 0.19 mm at most);
+    testing the skin triangles only, the folds the robot's corners make go up to 6.2 mm
+    (a vertex carried past a skin triangle into the interior within one iteration);
+    without self-contact more moves end with the outline crossing itself."""
+    walks = lambda settings: [d for seed in range(5) for d in random_gap_walk(seed, settings, depths=True)[1]]  # noqa: E731
+    on, skin_only, off = (walks(XpbdSettings(**kw)) for kw in ({}, {"deep_self_contact": False},
+                                                                 {"self_contact": False}))
+    assert max(on) < 1.0
+    assert max(skin_only) > 3.0
     assert sum(d > 0 for d in on) < sum(d > 0 for d in off)
+
+
+def run_deep_self_contact(engine: XpbdFoam, x: np.ndarray) -> int:
+    """One pass of ``contact.self_contact_deep`` over block 0 at positions ``x`` (changed
+    in place); the corrections made."""
+    mesh = engine.mesh
+    return contact.self_contact_deep(x, engine._w, mesh.loop_ptr, mesh.loop_idx, mesh.triangles, mesh.tri_ptr,
+                                     np.array([0]), 10.0)
+
+
+def test_deep_self_contact_pushes_a_vertex_out_of_the_interior():
+    """A boundary vertex planted 15 mm deep in its block (inside an interior triangle, no
+    skin triangle near) is pushed out through the nearest boundary edge not its own by
+    one pass; the block at rest, and jittered by up to 2 mm, is left alone."""
+    engine = XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT)
+    x = engine.rest.copy()
+    assert run_deep_self_contact(engine, x) == 0 and np.array_equal(x, engine.rest)
+    jittered = engine.rest + np.random.default_rng(5).uniform(-2.0, 2.0, engine.rest.shape)
+    before = jittered.copy()
+    assert run_deep_self_contact(engine, jittered) == 0 and np.array_equal(jittered, before)
+    loop = engine.boundary_loops[0]
+    i = int(loop[np.argmin(np.linalg.norm(engine.rest[loop] - [0.0, -20.0], axis=1))])  # mid top face
+    x[i] = [3.0, -57.0]  # 37 mm below the top face, 43 above the bottom, 37 from a side
+    engine._x = x
+    assert self_overlap(engine) > 15.0
+    assert run_deep_self_contact(engine, x) == 1
+    assert np.all(np.isfinite(x))
+    assert self_overlap(engine) < 0.01  # at the surface (the edge moved in by its share)
 
 
 def run_self_contact(engine: XpbdFoam, x: np.ndarray, work: int = 100) -> int:
@@ -414,17 +448,18 @@ def test_random_walks_through_the_gap_neither_fold_nor_fling(seeds):
     folds or flings a vertex: after every move no triangle inverted, nothing inside the
     robot, no block 0.5 mm into the other, no vertex past ``max_displacement`` (200 mm,
     the engine stops), and < 1 mm from rest once the robot has left and the foam
-    settled. Measured 0 of 200 (seeds 0-199); with the bonded glue not capped
-    (``glue_strain = inf``) 26 of 40 fail, with the glue before (a third, linear) 0 of 160."""
+    settled. Measured 0 of 240 (seeds 0-239); with the bonded glue not capped
+    (``glue_strain = inf``) 24 of 40 fail, with the glue before (a third, linear) 0 of 160."""
     failed = {seed: f for seed in seeds if (f := random_gap_walk(seed, XpbdSettings())[0])}
     assert not failed
 
 
 def test_the_uncapped_bonded_glue_folds_and_flings_random_walks():
-    """Why the glue's force is capped: bonded and linear, walks fold (seed 0: inverted
-    triangles, 43 mm left folded once settled), push one block into the other (seed 1:
-    36 mm) and fling a vertex 844 mm (seed 3), also with 8 untangling passes."""
-    for seed in (0, 1, 3):
+    """Why the glue's force is capped: bonded and linear, 24 of 40 walks fold or fling,
+    also with 8 untangling passes and self-contact past the skin: seed 1 (6 triangles
+    inverted, 28 mm left folded once settled), 2 (2 inverted in passing), 3 (a vertex
+    flung 844 mm)."""
+    for seed in (1, 2, 3):
         assert random_gap_walk(seed, XpbdSettings(), UNCAPPED)[0], seed
         assert not random_gap_walk(seed, XpbdSettings())[0], seed
 

@@ -40,7 +40,10 @@ The model
   are pushed out through the nearest edge (squeezed neighbours touch); a boundary
   vertex inside one of its own block's skin triangles (the triangle on a boundary
   edge) is pushed back out through that edge (self-contact: the surface does not fold
-  through itself).
+  through itself), every iteration; once per substep (the last elastic iteration,
+  before the untangling passes) one inside any other triangle of its block (carried
+  past a skin triangle into the interior within one iteration) is pushed out through
+  the nearest boundary edge not its own (``contact.self_contact_deep``).
 - The glue (``FoamMaterial.glue``, ``glue_strain``): the real blocks are glued to an
   acrylic sheet, so they compress but do not shift, and spring back. Each vertex has a
   zero-length tether to its rest position, a foundation of stiffness ``glue * 3 mu / H``
@@ -56,8 +59,8 @@ The model
   glue, pulling each vertex straight back to a rest position the robot now covers, with
   a force that grows without bound (at 45 mm, 31 kPa of base shear, more than ``E``),
   folds and flings the foam where the robot crushes it deep: of 40 random walks through
-  the 10 mm gap (``tests/test_xpbd.py::random_gap_walk``) 26 fail with it, against 0 of
-  240 capped. The cap is the foam's own limit: open-cell foam's shear stress stops
+  the 10 mm gap (``tests/test_xpbd.py::random_gap_walk``) 26 fail with it (24 with
+  self-contact past the skin), against 0 of 240 capped. The cap is the foam's own limit: open-cell foam's shear stress stops
   growing with strain once its cell walls buckle, and a base shear strain ``3 u / H`` of
   0.6 is well into that; its value is a modelling choice, measured (of 40 walks): 0
   fail at 0.3, 0.6 and 1.2 (0 of 200 at 0.6 and 1.2), 6 of 80 at 1.8. What else was
@@ -99,14 +102,15 @@ The model
 
 Limits
 ------
-- Self-contact tests boundary vertices against the skin triangles only: a vertex that
-  crosses a skin triangle crushed thin within one iteration is not caught. In the 10 mm
-  gap drag no boundary vertex ends inside its own block (with the glue before, a third
-  of the bonded one and linear: up to 2.7 mm, 5 of 44 moves); in 20 random walks
-  through that gap (10 mm off centre, turned up to 0.3 rad, seeds 0-19) 109 of 1,573
-  moves end with an outline crossing itself, up to 6.2 mm deep (210 and 6.9 mm without
-  self-contact), and every walk recovers (also without self-contact, 0 of 120). It
-  costs 6-20 % of the paper path's physics.
+- Self-contact: in the 10 mm gap drag no boundary vertex ends inside its own block
+  (with the glue before, a third of the bonded one and linear: up to 2.7 mm, 5 of 44
+  moves). In 20 random walks through that gap (10 mm off centre, turned up to 0.3 rad,
+  seeds 0-19) 84 of 1,573 moves end with an outline crossing itself, by 0.19 mm at
+  most (skin triangles only: 109, up to 6.2 mm; without self-contact 210, 6.9 mm);
+  every walk recovers, also without self-contact (0 of 120). The check past the skin
+  runs once per substep: every iteration it leaves 35 crossings of 0.1 mm at most for
+  +58 % of the paper path's physics, once +11 % (0.236 against 0.214 s, alternating
+  in one process; self-contact in all costs 35 %, 0.175 s without).
 - The glue's cap lets a block shift as a whole where the robot pushes it deep: pushed
   23 mm at its side, block L of the quick scenario moves up to 15.9 mm past the map's
   edge on the quick gap path (``tests/test_deep.py``), where the camera does not see

@@ -12,8 +12,10 @@
   triangle on a boundary edge, not one of its own) has passed through that edge (the
   surface folding over itself where it wraps a robot corner, or where foam carried
   ahead of a flat front tucks under): it is pushed back out through the edge, shared by
-  inverse mass like block-block contact. Checked every iteration, while a vertex moves
-  well under a skin triangle's depth per iteration, so no crossing is missed.
+  inverse mass like block-block contact. Checked every iteration. A vertex that still
+  gets past a skin triangle (one crushed thin, crossed within one iteration) is inside
+  some other triangle of its block: ``self_contact_deep`` (once per substep) pushes it
+  out through the nearest boundary edge not its own.
 - Table friction: Coulomb friction of each vertex with the table at position level
   (static and kinetic), in the last iteration before the contacts (so they keep the
   last word); see the package docstring for why it is small.
@@ -404,3 +406,103 @@ def convex_corners(polygon: np.ndarray) -> np.ndarray:
     a, b, c = np.roll(polygon, 1, axis=0), polygon, np.roll(polygon, -1, axis=0)
     cross = (b[:, 0] - a[:, 0]) * (c[:, 1] - b[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - b[:, 0])
     return np.flatnonzero(cross > 0)
+
+
+@cached_njit()
+def self_contact_deep(x, w, loop_ptr, loop_idx, tri, tri_ptr, blocks, cell):
+    """Self-contact past the skin: a boundary vertex of one of ``blocks`` inside any
+    triangle of its own block that is not one of its own (it crossed the skin, or a skin
+    triangle crushed thin, within one iteration) is pushed out through the nearest
+    boundary edge not its own, to ``SKIN`` outside it, shared by inverse mass. The
+    block's triangles ``tri[tri_ptr[b]:tri_ptr[b + 1]]`` are binned in a grid of
+    ``cell`` mm. Returns the number of corrections of vertices deeper than ``SKIN``."""
+    fixed = 0
+    for m in range(blocks.shape[0]):
+        blk = blocks[m]
+        s0, s1 = loop_ptr[blk], loop_ptr[blk + 1]
+        t0, t1 = tri_ptr[blk], tri_ptr[blk + 1]
+        nt = t1 - t0
+        lox, loy, hix, hiy = 1e300, 1e300, -1e300, -1e300
+        for t in range(t0, t1):
+            for q in range(3):
+                i = tri[t, q]
+                lox, loy = min(lox, x[i, 0]), min(loy, x[i, 1])
+                hix, hiy = max(hix, x[i, 0]), max(hiy, x[i, 1])
+        nx_c = min(GRID, int((hix - lox) / cell) + 1)
+        ny_c = min(GRID, int((hiy - loy) / cell) + 1)
+        cw, ch = (hix - lox) / nx_c + 1e-9, (hiy - loy) / ny_c + 1e-9
+        cells = nx_c * ny_c
+        count = np.zeros(cells + 1, dtype=np.int64)
+        boxes = np.empty((nt, 4), dtype=np.int64)
+        for e in range(nt):
+            ia, ib, ic = tri[t0 + e, 0], tri[t0 + e, 1], tri[t0 + e, 2]
+            c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+            c1 = min(nx_c - 1, int((max(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw))
+            r0 = int((min(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+            r1 = min(ny_c - 1, int((max(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch))
+            boxes[e, 0], boxes[e, 1], boxes[e, 2], boxes[e, 3] = c0, c1, r0, r1
+            for r in range(r0, r1 + 1):
+                for c in range(c0, c1 + 1):
+                    count[r * nx_c + c + 1] += 1
+        for q in range(cells):
+            count[q + 1] += count[q]
+        fill = count[:cells].copy()
+        members = np.empty(count[cells], dtype=np.int64)
+        for e in range(nt):
+            for r in range(boxes[e, 2], boxes[e, 3] + 1):
+                for c in range(boxes[e, 0], boxes[e, 1] + 1):
+                    members[fill[r * nx_c + c]] = t0 + e
+                    fill[r * nx_c + c] += 1
+        for k in range(s0, s1):
+            i = loop_idx[k]
+            if w[i] == 0.0:
+                continue
+            px, py = x[i, 0], x[i, 1]
+            c = min(nx_c - 1, max(0, int((px - lox) / cw)))
+            r = min(ny_c - 1, max(0, int((py - loy) / ch)))
+            q = r * nx_c + c
+            inside = False
+            for j in range(count[q], count[q + 1]):
+                t = members[j]
+                ia, ib, ic = tri[t, 0], tri[t, 1], tri[t, 2]
+                if i == ia or i == ib or i == ic:
+                    continue
+                ax, ay, bx, by, cx, cy = x[ia, 0], x[ia, 1], x[ib, 0], x[ib, 1], x[ic, 0], x[ic, 1]
+                if (bx - ax) * (py - ay) - (by - ay) * (px - ax) <= 0.0:
+                    continue
+                if (cx - bx) * (py - by) - (cy - by) * (px - bx) <= 0.0:
+                    continue
+                if (ax - cx) * (py - cy) - (ay - cy) * (px - cx) <= 0.0:
+                    continue
+                inside = True
+                break
+            if not inside:
+                continue
+            # The nearest boundary edge not one of i's own two.
+            best, bt, be = 1e300, 0.0, -1
+            for e in range(s0, s1):
+                ia = loop_idx[e]
+                ib = loop_idx[e + 1] if e + 1 < s1 else loop_idx[s0]
+                if ia == i or ib == i:
+                    continue
+                ex, ey = x[ib, 0] - x[ia, 0], x[ib, 1] - x[ia, 1]
+                ll = ex * ex + ey * ey
+                tt = min(1.0, max(0.0, ((px - x[ia, 0]) * ex + (py - x[ia, 1]) * ey) / ll)) if ll > 0.0 else 0.0
+                d2 = (px - x[ia, 0] - tt * ex) ** 2 + (py - x[ia, 1] - tt * ey) ** 2
+                if d2 < best:
+                    best, bt, be = d2, tt, e
+            if be < 0:
+                continue
+            ia = loop_idx[be]
+            ib = loop_idx[be + 1] if be + 1 < s1 else loop_idx[s0]
+            ex, ey = x[ib, 0] - x[ia, 0], x[ib, 1] - x[ia, 1]
+            le = math.sqrt(ex * ex + ey * ey)
+            if le <= 0.0:
+                continue
+            nx, ny = ey / le, -ex / le
+            s = nx * (px - x[ia, 0] - bt * ex) + ny * (py - x[ia, 1] - bt * ey) - SKIN
+            if s >= 0.0:
+                continue
+            if _separate(x, w, i, ia, ib, bt, s, nx, ny) and s < -2.0 * SKIN:
+                fixed += 1
+    return fixed

@@ -110,7 +110,9 @@ class XpbdSettings:
     ``rest_tolerance`` per substep) is put exactly at rest and no longer simulated, mm.
     ``max_displacement``: a vertex further from rest than this stops the engine, mm.
     ``self_contact``: keep each block's surface from passing through itself (off: only
-    to measure what it does).
+    to measure what it does). ``deep_self_contact``: also, once per substep, push a
+    boundary vertex out of any triangle of its own block, not only the skin ones
+    (package docstring; off: only to measure).
     """
 
     spacing: float = 10.0
@@ -128,6 +130,7 @@ class XpbdSettings:
     rest_tolerance: float = 0.05
     max_displacement: float = 200.0
     self_contact: bool = True
+    deep_self_contact: bool = True
 
 
 class XpbdFoam:
@@ -375,7 +378,7 @@ class XpbdFoam:
             _advance(self._x, self._xp, self._v, self._w, self._mass, self.rest, self.triangles, self._dminv,
                      self._alpha_d, self._alpha_h, self._tether_alpha, self._tether_reach, self._friction, self._table_dx,
                      self._damping, verts, tris, blocks,
-                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, self.robot,
+                     pairs.reshape(-1, 2), mesh.loop_ptr, mesh.loop_idx, mesh.skin, s.self_contact, s.deep_self_contact, mesh.tri_ptr, self.robot,
                      self._corners, np.asarray(start, float), np.asarray(end, float),
                      n_move, n_settle, s.dt, s.iterations, s.untangle, max(s.untangle, s.max_untangle), s.j_min,
                      s.corner_depth,
@@ -477,7 +480,7 @@ def _overlaps(box: np.ndarray, grow: float) -> np.ndarray:
 
 @cached_njit()
 def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha, tether_reach, friction, table_dx, damping,
-             verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, robot_local, corners_local, pose0, pose1,
+             verts, tris, blocks, pairs, loop_ptr, loop_idx, skin, self_contact, deep_self_contact, tri_ptr, robot_local, corners_local, pose0, pose1,
              n_move, n_settle, h, iterations, untangle, max_untangle, j_min, corner_depth, n_blocks, cell, work,
              force_out):
     """``n_move`` substeps moving the robot from ``pose0`` to ``pose1`` linearly in
@@ -530,6 +533,8 @@ def _advance(x, xp, v, w, mass, rest, tri, dminv, alpha_d, alpha_h, tether_alpha
             unresolved += contact.block_pairs(x, w, loop_ptr, loop_idx, pairs, box)
             if self_contact:
                 unresolved += contact.self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work)
+                if deep_self_contact and it == iterations - 1:
+                    unresolved += contact.self_contact_deep(x, w, loop_ptr, loop_idx, tri, tri_ptr, blocks, cell)
             unresolved += contact.robot_corners(x, w, mass, corners, loop_ptr, loop_idx, blocks, box, corner_depth,
                                                 pose, force, held)
             unresolved += contact.robot_vertices(x, xp, w, mass, verts, robot, pose, prev, friction, force, held)
