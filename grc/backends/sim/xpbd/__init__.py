@@ -117,15 +117,20 @@ Limits
   it: camera vs ``compressed_mm2`` 0.940 on that path, 0.961 on the quick scenario's
   planned path, 0.9993 and 0.9990 against the foam in view (the glue before: 18 mm,
   0.86, 0.78; bonded and uncapped, which folds: 9.4 mm, 0.977, 0.962).
-- Nothing limits how far foam caught ahead of a flat front is carried: up to 150 mm in
-  the gap drag, 97 mm in passage 3 of the paper path open loop (real foam would tear or
-  tuck under).
+- Nothing limits how far foam caught ahead of a flat front is carried: up to 148 mm in
+  the gap drag, 99 mm on the paper path open loop (real foam would tear or tuck under).
 - The robot moves at most ``max_travel`` (1 mm) per 20 ms substep, 50 mm/s: a faster
   ``max_speed`` (the default 0.1 m/s) takes the substeps it needs for contact, and the
   simulated time follows from them; a slower one is honoured (``move``'s ``duration``).
 - The reaction after a move (5 settle substeps) is below equilibrium, the more so the
   deeper: a full-width push into the pinned block gives 23.5 N at 10 mm and 79 N at 50
   mm, against 27.3 and 102 N after 200 more substeps.
+
+Speed
+-----
+``python bench/bench_xpbd.py --repeat 9 --backend``: 0.223 s of physics per paper
+path (median of 9 warm executions, the engine alone, one core); through the SimBackend
+0.256 s against pymunk's 0.393 s (0.653, execution by execution, one run).
 
 numba
 -----
