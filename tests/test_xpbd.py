@@ -670,6 +670,8 @@ def test_bad_input_is_a_backend_error():
     with pytest.raises(BackendError):
         XpbdFoam([PUSH_BLOCK], FoamMaterial(poisson_ratio=0.5), ROBOT)
     with pytest.raises(BackendError):
+        XpbdFoam([PUSH_BLOCK], FoamMaterial(glue_strain=0.0), ROBOT)
+    with pytest.raises(BackendError):
         XpbdFoam([PUSH_BLOCK, PUSH_BLOCK + 200], [FoamMaterial()], ROBOT)
     with pytest.raises(BackendError):
         XpbdFoam([PUSH_BLOCK], FoamMaterial(), ROBOT, XpbdSettings(j_min=0.0))
