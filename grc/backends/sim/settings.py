@@ -49,7 +49,7 @@ class SimSettings:
     crushable triangle-mesh foam (below) that survives what the lattices cannot (a 10 mm
     gap for the 80 mm robot, 32.5 mm a side in scenarios/deep.yaml: 40 of 40 executions complete;
     0 of 40 paper executions (4 controllers x 10) with gap C1-C2 at 40 or at 10 mm
-    aborted, against 9 and 10 of 10 open loop with pymunk). It is not the default: on the paper
+    aborted, against 9 and 10 of 10 with pymunk, issue 13). It is not the default: on the paper
     scenario (10 executions per controller, the bonded glue) it reproduces claims 1, 2
     and 4 (cost vs open loop 0.780 [0.768, 0.788] zero-step, 0.584 [0.580, 0.589]
     one-step, 0.810 damped; pymunk 0.689, 0.513, 0.714) but not 3: one-step's commanded
