@@ -624,9 +624,10 @@ def test_energy_does_not_grow_while_the_robot_holds_still():
     energies = np.array(energies)
     assert energies[0] > 0.1  # J: a 30 mm push stores real energy
     # 2,000 substeps held still: the energy falls to its constrained minimum and stays
-    # there, no drift. Gauss-Seidel wobble below 5e-5 of it: where the glue's force is
-    # capped the iterates cycle (measured 2.3e-5 of it, period 120 substeps; 5e-8
-    # uncapped).
+    # there, no drift. Gauss-Seidel wobble below 5e-5 of it: a vertex at the robot's
+    # corner, past the glue's reach (so the glue no longer stiffens it), chatters 0.035
+    # mm between the corner and the edge contact (measured 2.3e-5 of the energy, period
+    # 120 substeps; 5e-8 with the glue uncapped).
     assert energies[1:].max() <= energies[0]
     assert np.ptp(energies[5:]) < 5e-5 * energies[0]
     assert energies[-20:].max() <= energies[-40:-20].max()
