@@ -122,6 +122,9 @@ Limits
 - The robot moves at most ``max_travel`` (1 mm) per 20 ms substep, 50 mm/s: a faster
   ``max_speed`` (the default 0.1 m/s) takes the substeps it needs for contact, and the
   simulated time follows from them; a slower one is honoured (``move``'s ``duration``).
+- Held still 30 mm deep, a vertex at the robot's corner, past the glue's reach (so
+  the glue no longer stiffens it), chatters 0.035 mm between the corner and the edge
+  contact: the energy wobbles by 2.3e-5 of itself (period 120 substeps), no drift.
 - The reaction after a move (5 settle substeps) is below equilibrium, the more so the
   deeper: a full-width push into the pinned block gives 23.5 N at 10 mm and 79 N at 50
   mm, against 27.3 and 102 N after 200 more substeps.
