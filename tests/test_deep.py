@@ -66,10 +66,10 @@ def test_xpbd_frames_draw_each_block_from_its_boundary_loop():
     assert t["penetration_mm2"] > 300 and t["compressed_mm2"] > 150
     assert t["inverted_triangles"] == 0 and t["max_displacement_m"] > 0.005
     seen = np.all(np.abs(frame.image.astype(int) - scenario.camera.foam_bgr) < 40, axis=2).sum()
-    # The camera loses what the outlines lost, plus about 2 % of the block: cv2 fills the
-    # rest polygon's near-axis-aligned edges (on pixel centres once inset) a row too
-    # wide, the deformed outline's not (here 616 px against 472 mm^2).
-    assert t["compressed_mm2"] < foam - seen < t["compressed_mm2"] + 0.03 * area
+    # The camera loses what the outlines lost, within a pixel row round the dent (here
+    # 594 px against 596 mm^2; the default camera margin keeps block L's shifted side in
+    # view, at margin 0 it lost 616 px against 472 mm^2).
+    assert abs((foam - seen) - t["compressed_mm2"]) < 0.01 * area
 
 
 def test_quick_scenario_runs_with_xpbd_through_the_cli(tmp_path):
@@ -222,10 +222,10 @@ def test_camera_cost_follows_the_foam_per_state():
     path (the quick scenario's narrowed gap, open loop) and comes back with it."""
     cam, compressed, pen = camera_and_truth(load(QUICK), CORRELATION_PATH)
     assert compressed.max() > 300 and abs(compressed[-1]) < 20  # it dented and recovered
-    # The issue's criterion; measured 0.998 with the default camera margin (20 mm), 0.86
-    # at margin 0, where block L shifts out of view (the test below).
+    # The issue's criterion; measured 0.9987 with the default camera margin (20 mm),
+    # 0.940 at margin 0, where block L shifts out of view (the test below).
     assert np.corrcoef(cam, compressed)[0, 1] >= 0.99
-    assert np.corrcoef(cam, pen)[0, 1] >= 0.8  # measured 0.91: carried foam is not compressed
+    assert np.corrcoef(cam, pen)[0, 1] >= 0.8  # measured 0.93: carried foam is not compressed
 
 
 def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -250,11 +250,15 @@ def clip_to_box(polygon: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarr
 def test_camera_versus_the_foam_in_view_reaches_099():
     """The camera measures the foam it sees: per state its cost correlates >= 0.99 with
     the area lost inside the image (the blocks' outlines clipped to the map; measured
-    0.999). Against ``compressed_mm2``, which also counts foam outside the image, only
-    0.86: the glue (``Material.glue`` = 1) lets block L, whose rest outline reaches the
-    map's edge, shift as a whole up to 18 mm past it, where no camera pixel sees it at
-    ``camera.margin: 0``, which this test sets (the default margin, 20 mm, keeps it in
-    view: the test above). (Not a fold: the outlines do not cross themselves here.)"""
+    0.9993). Against ``compressed_mm2``, which also counts foam outside the image, 0.940:
+    block L, whose rest outline reaches the map's edge, pushed 23 mm at its side,
+    shifts past it (up to 15.9 mm), where no camera pixel sees it at
+    ``camera.margin: 0``, which this test sets (the default 20 mm keeps it in view: the
+    test above). The bonded glue's
+    force is capped (``FoamMaterial.glue_strain``): beyond a 10 mm mean displacement it
+    holds no harder, so a deep push still shifts a block (uncapped: 9.4 mm, 0.977; the
+    glue before, a third and linear: 18 mm, 0.86). (Not a fold: the outlines do not
+    cross themselves on this path.)"""
     scenario = load(QUICK)
     scenario = replace(scenario, camera=replace(scenario.camera, margin=0.0))  # the map only: see the docstring
     backend = SimBackend(scenario, model="xpbd")
@@ -264,25 +268,26 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     lo, hi = np.zeros(2), np.array([scenario.real.width, scenario.real.height]) * 1e3
     in_view = lambda x: sum(signed_area(clip_to_box(x[loop], lo, hi)) for loop in engine.boundary_loops)
     reference, area0 = foam(backend.reset(3).image), in_view(engine.rest)
-    cam, seen, compressed = [], [], []
+    cam, seen, compressed, past = [], [], [], 0.0
     for state in CORRELATION_PATH:
         backend.move_to(state)
         frame = backend.capture()
         cam.append(reference - foam(frame.image))
         seen.append(area0 - in_view(engine.positions()))
         compressed.append(frame.truth["compressed_mm2"])
+        past = max(past, -float(engine.positions()[engine.boundary_loops[0], 0].min()))
     assert max(seen) > 300  # it dented
     assert np.corrcoef(cam, seen)[0, 1] >= 0.99
-    assert np.corrcoef(cam, compressed)[0, 1] < 0.95  # the off-image foam, as the docstring says
-    assert engine.positions()[engine.boundary_loops[0], 0].min() < -5.0  # block L past the map's edge (x = 0)
+    assert np.corrcoef(cam, compressed)[0, 1] < 0.97  # the off-image foam, as the docstring says
+    assert past > 5.0  # block L past the map's edge (x = 0)
 
 
 @pytest.mark.parametrize("name", ["paper", "deep"])
 def test_camera_versus_truth_on_the_paper_and_deep_paths_reaches_099(name):
     """The issue's criterion on the scenarios it is about: the planner's path open loop,
-    per state, camera cost against ``compressed_mm2`` (measured 0.992 paper, 0.9985
+    per state, camera cost against ``compressed_mm2`` (measured 0.9984 paper, 0.9988
     deep; pymunk 0.998 on paper). Their blocks at the map's edges barely shift out of
-    view there (against the foam in view: 0.998, 0.9997)."""
+    view there."""
     from grc.plan import plan_scenario
 
     scenario = load(ROOT / "scenarios" / f"{name}.yaml")
