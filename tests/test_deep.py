@@ -282,12 +282,13 @@ def test_camera_versus_the_foam_in_view_reaches_099():
     assert past > 5.0  # block L past the map's edge (x = 0)
 
 
-@pytest.mark.parametrize("name", ["paper", "deep"])
-def test_camera_versus_truth_on_the_paper_and_deep_paths_reaches_099(name):
-    """The issue's criterion on the scenarios it is about: the planner's path open loop,
-    per state, camera cost against ``compressed_mm2`` (measured 0.9984 paper, 0.9988
-    deep; pymunk 0.998 on paper). Their blocks at the map's edges barely shift out of
-    view there."""
+@pytest.mark.parametrize("name", ["quick", "paper", "deep"])
+def test_camera_versus_truth_on_the_planned_paths_reaches_099(name):
+    """The issue's criterion: the planner's path open loop, per state, camera cost
+    against ``compressed_mm2`` (measured 0.998 quick, 0.998 paper, 0.9997 deep; pymunk
+    0.998 on paper). Foam a push shifts past the map's edge (quick's block L, 5 mm on
+    this path) stays inside the default camera margin (at ``camera.margin: 0``: 0.961,
+    0.998, 0.9988)."""
     from grc.plan import plan_scenario
 
     scenario = load(ROOT / "scenarios" / f"{name}.yaml")

@@ -51,18 +51,18 @@ class SimSettings:
     0 of 40 paper executions (4 controllers x 10) with gap C1-C2 at 40 or at 10 mm
     aborted, against 9 and 10 of 10 with pymunk, issue 13). It is not the default: on the paper
     scenario (10 executions per controller, the bonded glue) it reproduces claims 1, 2
-    and 4 (cost vs open loop 0.780 [0.768, 0.788] zero-step, 0.584 [0.580, 0.589]
-    one-step, 0.810 damped; pymunk 0.689, 0.513, 0.714) but not 3: one-step's commanded
+    and 4 (cost vs open loop 0.779 [0.766, 0.787] zero-step, 0.579 [0.575, 0.584]
+    one-step, 0.809 damped; pymunk 0.689, 0.512, 0.713) but not 3: one-step's commanded
     path oscillates more than zero-step's, +8.9 mm [4.1, 14.1] (pymunk +6.9 mm [-1.4,
-    15.8], inconclusive). Both models show the same: one-step's corrections are larger
+    15.1], inconclusive). Both models show the same: one-step's corrections are larger
     (5.3 against 3.4 mm a step) and change direction less often (33 against 45 times a
     path), so its lateral path varies more in passages 1 and 2 and less in 3; pymunk's
     zero-step runs vary more from run to run (standard deviation 13.9 against 8.6 mm),
     which widens its interval across 0. Its camera cost follows the foam's
-    (``compressed_mm2``) with correlation 0.9984 on the paper path (pymunk 0.998),
-    0.9988 on deep.yaml's, but 0.940 on the quick scenario's gap path and 0.961 on its
-    planned path, where a deep push shifts block L up to 16 mm past the map's edge, out
-    of the camera's view (0.9993 and 0.9990 against the foam in view).
+    (``compressed_mm2``) with correlation 0.998 on the paper path (pymunk 0.998),
+    0.9997 on deep.yaml's, 0.9987 on the quick scenario's gap path and 0.998 on its
+    planned path, where a deep push shifts block L up to 16 mm past the map's edge,
+    inside the camera's 20 mm margin (``camera.margin: 0``: 0.940 and 0.961 there).
     pymunk's lattice is crushed by one-sided penetrations along a wall well beyond 2 cm: open-loop
     runs of the paper scenario (2.5 cm in passage 3) complete at the defaults (15 of 15
     seeds) but not at 7.5 or 5 mm, nor with dt 7.5 ms (1 of 5 aborted) or without

@@ -113,10 +113,12 @@ Limits
   in one process; self-contact in all costs 35 %, 0.175 s without).
 - The glue's cap lets a block shift as a whole where the robot pushes it deep: pushed
   23 mm at its side, block L of the quick scenario moves up to 15.9 mm past the map's
-  edge on the quick gap path (``tests/test_deep.py``), where the camera does not see
-  it: camera vs ``compressed_mm2`` 0.940 on that path, 0.961 on the quick scenario's
-  planned path, 0.9993 and 0.9990 against the foam in view (the glue before: 18 mm,
-  0.86, 0.78; bonded and uncapped, which folds: 9.4 mm, 0.977, 0.962).
+  edge on the quick gap path (``tests/test_deep.py``). The sim camera's default margin
+  (``camera.margin``, 20 mm) keeps it in view: camera vs ``compressed_mm2`` 0.9987 on
+  that path, 0.998 on the quick scenario's planned path. At ``camera.margin: 0`` the
+  camera does not see it: 0.940 and 0.961, 0.9993 and 0.9990 against the foam in view
+  (the glue before: 18 mm, 0.86, 0.78; bonded and uncapped, which folds: 9.4 mm, 0.977,
+  0.962).
 - Nothing limits how far foam caught ahead of a flat front is carried: up to 148 mm in
   the gap drag, 99 mm on the paper path open loop (real foam would tear or tuck under).
 - The robot moves at most ``max_travel`` (1 mm) per 20 ms substep, 50 mm/s: a faster
