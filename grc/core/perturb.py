@@ -23,7 +23,7 @@ from typing import Literal, Union
 
 import numpy as np
 
-from grc.core.settings import require
+from grc.core.settings import FieldError, require
 from grc.core.world import Block, World
 
 Side = Literal["left", "right", "bottom", "top"]
@@ -287,7 +287,10 @@ def apply(world: World, perturbations: tuple[Perturbation, ...]) -> World:
                 base = blocks[name].material
                 derived = f"{base}*{name}"
                 m = materials.get(derived, materials[base])
-                materials[derived] = replace(m, stiffness=m.stiffness * p.factor)
+                try:  # the product may leave the moduli a Material allows
+                    materials[derived] = replace(m, stiffness=m.stiffness * p.factor)
+                except FieldError as err:
+                    raise FieldError("perturbations", f"op stiffness x {p.factor:g} on block {name!r}: {err}") from None
                 blocks[name] = replace(blocks[name], material=derived)
     return World(world.width, world.height, world.cell, tuple(blocks[b.name] for b in world.blocks), materials)
 

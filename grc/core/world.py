@@ -14,6 +14,18 @@ from grc.core.geometry import coverage
 from grc.core.settings import require
 
 
+# The modulus a material may have, Pa: from a gel's to past diamond's (1.2e12). Outside it
+# the models compute garbage, not foam (measured on the quick scenario): the xpbd foam's
+# cost does not depend on E (mass-scaled inertia, displacement-driven contact) but at
+# 1e307 Pa its numbers leave floating point's range (14397 mm^2 against 9437 at 1e30),
+# at 5e-324 its compliance 1 / E is inf ("a mesh vertex belongs to no triangle"), and
+# the pymunk lattice's step, 8 ms / sqrt(E / 30 kPa), is 1e-15 s at 1e30: a move never ends.
+MIN_MODULUS, MAX_MODULUS = 1.0, 1e12
+# The largest damping multiple: xpbd's stops growing at 9; the pymunk lattice's
+# step is divided by it (8 us at 1000, a move of thousands of steps; 8e-33 s at 1e30).
+MAX_DAMPING = 1e3
+
+
 @dataclass(frozen=True)
 class Material:
     """How a block behaves (a scenario's ``materials.<name>`` section).
@@ -32,11 +44,12 @@ class Material:
         Pa; the pymunk and quasistatic lattices scale their springs by
         ``stiffness * youngs_modulus / 30 kPa``, the xpbd model uses E itself.
     damping : float
-        Dimensionless multiple (> 0) of the calibrated damping: the lattice springs'
+        Dimensionless multiple (> 0, <= 1000) of the calibrated damping: the lattice springs'
         damping; xpbd removes ``0.1 * damping`` of each vertex's velocity per substep
         (capped at 0.9).
     youngs_modulus : float
-        The foam's Young's modulus E, Pa (> 0; 30 kPa: the soft polyurethane foam of the
+        The foam's Young's modulus E, Pa (> 0, and ``stiffness * youngs_modulus`` in
+        [1, 1e12] Pa; 30 kPa: the soft polyurethane foam of the
         test bed, the value the sim's lattice is calibrated to).
     poisson_ratio : float
         nu, dimensionless, in ``[0, 0.5)`` (xpbd; 0.3 for open-cell foam).
@@ -66,6 +79,10 @@ class Material:
         require(self.stiffness > 0, "stiffness", "must be > 0")
         require(self.damping > 0, "damping", "must be > 0")
         require(self.youngs_modulus > 0, "youngs_modulus", f"must be > 0 Pa, got {self.youngs_modulus}")
+        modulus = self.stiffness * self.youngs_modulus  # what the models use, Pa
+        require(MIN_MODULUS <= modulus <= MAX_MODULUS, "youngs_modulus",
+                f"stiffness x youngs_modulus must be in [{MIN_MODULUS:g}, {MAX_MODULUS:g}] Pa, got {modulus:g}")
+        require(self.damping <= MAX_DAMPING, "damping", f"must be <= {MAX_DAMPING:g}, got {self.damping}")
         require(0 <= self.poisson_ratio < 0.5, "poisson_ratio", f"must be in [0, 0.5), got {self.poisson_ratio}")
         for name in ("friction", "table_friction", "glue"):
             require(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}")

@@ -19,6 +19,14 @@ from grc.core.settings import require
 # Largest stable step found by ``bench/bench_sim.py --dt-search`` (a 15 mm push and
 # release): 9 ms at 10 mm, 5 ms at 7.5 mm, 2 ms at 5 mm.
 DEFAULT_DT_AT_10MM = 0.008
+# How slow and fine the motion may be: below these one move takes millions of physics
+# steps (a 5 mm move at 1 mm/s is 250 xpbd substeps of 20 ms; at 0.1 ms substeps with
+# the default speed, 500).
+MIN_SPEED = 1e-3  # m/s
+MIN_TURN_RATE = 1e-2  # rad/s
+MIN_XPBD_SUBSTEP = 1e-4  # s
+MIN_XPBD_TRAVEL = 1e-5  # m
+MAX_XPBD_SETTLE_STEPS = 1000
 
 
 def stable_dt(spacing: float, stiffness: float = 1.0, damping: float = 1.0) -> float:
@@ -183,8 +191,11 @@ class SimSettings:
                 f"the contact radius ({self.radius * 1e3:.2f} mm): lower dt or max_speed",
             )
         require(1 <= self.iterations <= 100, "iterations", f"must be in [1, 100], got {self.iterations}")
-        require(self.max_speed > 0.0, "max_speed", f"must be > 0 m/s, got {self.max_speed}")
-        require(self.max_turn_rate > 0.0, "max_turn_rate", f"must be > 0 rad/s, got {self.max_turn_rate}")
+        # Lower bounds: a move is simulated to its end, and the execution timeout is
+        # checked between moves, so 1e-9 m/s (or rad/s) hung a run in its first move.
+        require(self.max_speed >= MIN_SPEED, "max_speed", f"must be >= {MIN_SPEED} m/s, got {self.max_speed}")
+        require(self.max_turn_rate >= MIN_TURN_RATE, "max_turn_rate",
+                f"must be >= {MIN_TURN_RATE} rad/s, got {self.max_turn_rate}")
         require(self.settle_time >= 0.0, "settle_time", f"must be >= 0 s, got {self.settle_time}")
         require(self.settle_speed > 0.0, "settle_speed", f"must be > 0 m/s, got {self.settle_speed}")
         require(
@@ -220,14 +231,17 @@ class SimSettings:
         require(
             0.002 <= self.xpbd_spacing <= 0.05, "xpbd_spacing", f"must be in [0.002, 0.05] m, got {self.xpbd_spacing}"
         )
-        require(0.0 < self.xpbd_substep <= 0.1, "xpbd_substep", f"must be in (0, 0.1] s, got {self.xpbd_substep}")
+        # (as above: 1e-9 s or m, or 1e9 settle steps, hung the first move)
+        require(MIN_XPBD_SUBSTEP <= self.xpbd_substep <= 0.1, "xpbd_substep",
+                f"must be in [{MIN_XPBD_SUBSTEP}, 0.1] s, got {self.xpbd_substep}")
         require(
-            0.0 < self.xpbd_max_travel <= 0.5 * self.xpbd_spacing,
+            MIN_XPBD_TRAVEL <= self.xpbd_max_travel <= 0.5 * self.xpbd_spacing,
             "xpbd_max_travel",
-            f"must be in (0, xpbd_spacing / 2] m, got {self.xpbd_max_travel}",
+            f"must be in [{MIN_XPBD_TRAVEL}, xpbd_spacing / 2] m, got {self.xpbd_max_travel}",
         )
         require(1 <= self.xpbd_iterations <= 100, "xpbd_iterations", f"must be in [1, 100], got {self.xpbd_iterations}")
-        require(self.xpbd_settle_steps >= 0, "xpbd_settle_steps", f"must be >= 0, got {self.xpbd_settle_steps}")
+        require(0 <= self.xpbd_settle_steps <= MAX_XPBD_SETTLE_STEPS, "xpbd_settle_steps",
+                f"must be in [0, {MAX_XPBD_SETTLE_STEPS}], got {self.xpbd_settle_steps}")
         for name in ("xpbd_block_height", "xpbd_max_displacement", "xpbd_max_tunnel"):
             require(getattr(self, name) > 0.0, name, f"must be > 0 m, got {getattr(self, name)}")
 

@@ -1,0 +1,83 @@
+"""Round 5 of the adversarial tests: the xpbd foam model's material values as a researcher
+would set them, the earliest Ctrl-C, a second Ctrl-C inside a callback, and a log cut
+inside its first chunk."""
+
+import pytest
+from click.testing import CliRunner
+
+from grc.cli.main import main
+
+# ---------------------------------------------------------------- material values out of range
+
+
+def _run_quick(tmp_path, *sets, model="xpbd"):
+    out = tmp_path / "logs"
+    args = ["run", "quick", "--out", str(out), "--runs", "1", "--controller", "open-loop", "--quiet",
+            "--workers", "1", "--camera-every", "0", "--set", f"backend.sim.model={model}"]
+    for s in sets:
+        args += ["--set", s]
+    return CliRunner().invoke(main, args), out
+
+
+@pytest.mark.parametrize("assignment, field", [
+    # stiffness x E = inf: the pymunk lattice's step was 0 s, every execution aborted
+    # with "ZeroDivisionError: float division by zero" (exit 1, logs written)
+    ("materials.foam={stiffness: 1.0e+200, youngs_modulus: 1.0e+200}", "materials.foam.youngs_modulus"),
+    # xpbd at 1e307 Pa: its numbers left floating point's range, a complete run with
+    # another cost than at 1e30 (where the cost does not depend on E)
+    ("materials.foam.youngs_modulus=1.0e+307", "materials.foam.youngs_modulus"),
+    # at 5e-324 Pa: "a mesh vertex belongs to no triangle" and a RuntimeWarning on stderr
+    ("materials.foam.youngs_modulus=5.0e-324", "materials.foam.youngs_modulus"),
+    ("materials.foam.stiffness=1.0e-30", "materials.foam.youngs_modulus"),
+    ("materials.foam.damping=1.0e+30", "materials.foam.damping"),
+])
+def test_a_modulus_or_damping_no_foam_has_is_refused_naming_the_field(tmp_path, assignment, field):
+    r, out = _run_quick(tmp_path, assignment)
+    assert r.exit_code == 2, r.output
+    assert field in r.output and "Traceback" not in r.output and len(r.output.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("assignment", ["materials.foam.youngs_modulus=1.0e+30", "materials.foam.damping=1.0e+30"])
+def test_the_pymunk_lattice_never_hangs_on_a_stiff_or_damped_material(assignment):
+    """E = 1e30 Pa (or damping 1e30) made the lattice's step 1e-15 s: one move of
+    quick.yaml never ended, and the execution timeout is checked between moves."""
+    r = CliRunner().invoke(main, ["scenarios", "show", "quick", "--set", "backend.sim.model=pymunk",
+                                  "--set", assignment])  # validation only: without the check, a run hangs
+    assert r.exit_code == 2 and "Traceback" not in r.output, r.output
+
+
+def test_a_stiffness_perturbation_past_the_range_names_the_perturbation(tmp_path):
+    r, out = _run_quick(tmp_path, "perturbations[2].factor=1.0e+300")
+    assert r.exit_code == 2, r.output
+    assert "perturbations: op stiffness" in r.output and "'R'" in r.output and len(r.output.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_the_moduli_and_dampings_the_range_keeps_still_load():
+    from grc.core.world import MAX_DAMPING, MAX_MODULUS, MIN_MODULUS, Material
+
+    for kw in ({"youngs_modulus": MIN_MODULUS}, {"youngs_modulus": MAX_MODULUS}, {"damping": MAX_DAMPING},
+               {"stiffness": 2.0, "youngs_modulus": MAX_MODULUS / 2}, {"youngs_modulus": 30e3}):
+        Material(**kw)
+
+
+@pytest.mark.parametrize("field, value", [
+    ("max_speed", "1.0e-9"), ("max_turn_rate", "1.0e-9"), ("xpbd_substep", "1.0e-9"),
+    ("xpbd_max_travel", "1.0e-9"), ("xpbd_settle_steps", "1000000000"),
+])
+def test_motion_so_slow_or_fine_that_one_move_never_ends_is_refused(field, value):
+    """Each of these, set with --set, hung ``grc run quick`` in its first move (killed
+    after 120 s): a move is simulated to its end, the execution timeout is checked
+    between moves. Validation only here: without the bound the run hangs."""
+    r = CliRunner().invoke(main, ["scenarios", "show", "quick", "--set", "backend.sim.model=xpbd",
+                                  "--set", f"backend.sim.{field}={value}"])
+    assert r.exit_code == 2 and f"backend.sim.{field}" in r.output and "Traceback" not in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1
+
+
+def test_the_slowest_motion_the_bounds_keep_still_loads():
+    from grc.backends.sim import settings as ss
+
+    ss.SimSettings(max_speed=ss.MIN_SPEED, max_turn_rate=ss.MIN_TURN_RATE, xpbd_substep=ss.MIN_XPBD_SUBSTEP,
+                   xpbd_max_travel=ss.MIN_XPBD_TRAVEL, xpbd_settle_steps=ss.MAX_XPBD_SETTLE_STEPS)
