@@ -67,6 +67,9 @@ class GrcGroup(click.Group):
             raise _one_line(e) from None
 
     def invoke(self, ctx: click.Context):
+        from grc.cli import entry
+
+        entry.release()  # Ctrl-C is KeyboardInterrupt again, handled below and by the commands
         try:
             return super().invoke(ctx)
         except click.UsageError as e:  # a command's arguments, an unknown command

@@ -81,3 +81,58 @@ def test_the_slowest_motion_the_bounds_keep_still_loads():
 
     ss.SimSettings(max_speed=ss.MIN_SPEED, max_turn_rate=ss.MIN_TURN_RATE, xpbd_substep=ss.MIN_XPBD_SUBSTEP,
                    xpbd_max_travel=ss.MIN_XPBD_TRAVEL, xpbd_settle_steps=ss.MAX_XPBD_SETTLE_STEPS)
+
+
+# ---------------------------------------------------------------- Ctrl-C while grc loads
+
+
+def test_the_console_script_starts_at_the_early_sigint_entry_point():
+    import tomllib
+    from pathlib import Path
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    assert project["scripts"]["grc"] == "grc.cli.entry:main"
+
+
+def test_a_ctrl_c_while_grc_imports_its_commands_is_one_line_and_130():
+    """A Ctrl-C in the first ~0.3 s of ``grc run`` (while ``grc.cli.main`` imported
+    click and the commands) printed Python's traceback and exited 1 or died of SIGINT.
+    Here it lands exactly there: as ``grc.cli.main`` imports click."""
+    import subprocess
+    import sys
+
+    code = (
+        "import builtins, os, signal, sys\n"
+        "real = builtins.__import__\n"
+        "def imp(name, *a, **k):\n"
+        "    if name == 'click':\n"
+        "        os.kill(os.getpid(), signal.SIGINT)\n"
+        "    return real(name, *a, **k)\n"
+        "builtins.__import__ = imp\n"
+        "sys.argv = ['grc', 'scenarios', 'list']\n"
+        "from grc.cli.entry import main\n"
+        "sys.exit(main())\n"
+    )
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 130 and p.stderr.strip() == "interrupted", (p.returncode, p.stderr)
+    assert p.stdout == ""
+
+
+def test_a_command_gets_python_s_sigint_handling_back(tmp_path):
+    """Once a command starts, Ctrl-C is ``KeyboardInterrupt`` again (the run's own
+    handling, "interrupted: complete logs are kept", needs it)."""
+    import signal
+
+    from grc.cli import entry
+
+    seen = []
+    previous = signal.getsignal(signal.SIGINT)
+    try:
+        entry.install()
+        assert signal.getsignal(signal.SIGINT) is entry._early_sigint
+        r = CliRunner().invoke(main, ["scenarios", "list"])
+        seen.append(signal.getsignal(signal.SIGINT))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert r.exit_code == 0, r.output
+    assert seen == [signal.default_int_handler]
