@@ -136,3 +136,47 @@ def test_a_command_gets_python_s_sigint_handling_back(tmp_path):
         signal.signal(signal.SIGINT, previous)
     assert r.exit_code == 0, r.output
     assert seen == [signal.default_int_handler]
+
+
+# ---------------------------------------------------------------- a second Ctrl-C in a callback
+
+
+def _ctypes_callback_raising(exc):
+    import ctypes
+
+    def callback():
+        raise exc
+
+    return ctypes.CFUNCTYPE(None)(callback)
+
+
+def test_a_second_ctrl_c_inside_a_c_callback_is_not_printed_and_still_stops(capfd):
+    """The run's second Ctrl-C raises wherever Python is; inside a C callback (ctypes,
+    cffi, numba cfunc) it cannot propagate: Python printed "Exception ignored on calling
+    ctypes callback function ... KeyboardInterrupt" and the run went on."""
+    import sys
+
+    from grc.run import stop
+
+    with stop.on_sigint():
+        _ctypes_callback_raising(KeyboardInterrupt)()
+        assert stop.requested()
+        with pytest.raises(KeyboardInterrupt):
+            stop.check()
+        sys.stderr.flush()
+    assert "Exception ignored" not in capfd.readouterr().err
+
+
+def test_other_exceptions_in_callbacks_still_reach_the_previous_hook(monkeypatch):
+    import sys
+
+    from grc.run import stop
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(type(u.exc_value)))
+    with stop.on_sigint():
+        _ctypes_callback_raising(ValueError("x"))()
+        assert not stop.requested()
+    assert seen == [ValueError]
+    _ctypes_callback_raising(KeyboardInterrupt)()  # outside a run: Python's (here the previous) hook again
+    assert seen == [ValueError, KeyboardInterrupt]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+import sys
 from typing import Iterator
 
 _requested = False
@@ -87,12 +88,36 @@ def held() -> Iterator[None]:
 def on_sigint() -> Iterator[None]:
     """Within the block, the first SIGINT (or SIGTERM: a scheduler or ``kill`` stopping
     the run) requests a stop and the second interrupts, so the experiment folder is
-    closed (provenance written, lock released) either way."""
+    closed (provenance written, lock released) either way; a second Ctrl-C that lands
+    in a C callback or a finalizer, where it cannot propagate, is not printed (the stop
+    stays requested: ``_quiet_interrupts``)."""
     previous = {sig: signal.signal(sig, _handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    hook = sys.unraisablehook
+    sys.unraisablehook = _quiet_interrupts(hook)
     clear()
     try:
         yield
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        sys.unraisablehook = hook
         clear()
+
+
+def _quiet_interrupts(hook):
+    """``sys.unraisablehook`` that drops a ``KeyboardInterrupt`` (keeping the stop it asks
+    for) and passes anything else to ``hook``.
+
+    The second Ctrl-C raises wherever Python is; inside a C callback (pymunk's cffi
+    callbacks, a ctypes or numba cfunc callback) or a finalizer it cannot propagate, and
+    Python printed "Exception ignored in: ... KeyboardInterrupt" and went on. The stop it
+    asked for stays requested, so ``check`` raises it at the next state.
+    """
+
+    def quiet(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            request()
+            return
+        hook(unraisable)
+
+    return quiet
