@@ -180,3 +180,65 @@ def test_other_exceptions_in_callbacks_still_reach_the_previous_hook(monkeypatch
     assert seen == [ValueError]
     _ctypes_callback_raising(KeyboardInterrupt)()  # outside a run: Python's (here the previous) hook again
     assert seen == [ValueError, KeyboardInterrupt]
+
+
+# ---------------------------------------------------------------- foam on foam, the start on foam
+
+
+def _quick_data():
+    import yaml
+
+    from grc.scenario.load import resolve_path
+
+    return yaml.safe_load(resolve_path("quick").read_text())
+
+
+def _run_data(tmp_path, data):
+    import yaml
+
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    out = tmp_path / "logs"
+    r = CliRunner().invoke(main, ["run", str(path), "--out", str(out), "--runs", "1", "--quiet", "--workers", "1",
+                                  "--controller", "open-loop", "--set", "backend.sim.model=xpbd"])
+    return r, out
+
+
+@pytest.mark.parametrize("block, needle", [
+    # Over the robot's start: the xpbd reset flung a vertex 258 mm (abort), or, with another
+    # seed, the run completed on foam pushed aside before its reference frames.
+    ({"name": "S", "rect": [0.100, 0.010, 0.040, 0.040]}, "start: the robot at"),
+    # Round the whole robot: "a vertex of block 2 is 3163.5 mm from rest" at t = 0.
+    ({"name": "S", "rect": [0.050, 0.000, 0.140, 0.080]}, "overlaps foam block 'S'"),
+    # Over block L: pushed apart at reset, a silent run.
+    ({"name": "O", "rect": [0.050, 0.100, 0.140, 0.040]}, "blocks: blocks 'L' and 'O' overlap"),
+    # L twice: "the camera sees 8940 mm^2 of foam where the model has 4845 mm^2: segmentation failed".
+    ({"name": "L2", "rect": [0.000, 0.090, 0.075, 0.060]}, "blocks 'L' and 'L2' overlap by 4500 mm^2"),
+])
+def test_foam_over_the_start_or_over_other_foam_is_refused_naming_it(tmp_path, block, needle):
+    data = _quick_data()
+    data["blocks"].append(block)
+    r, out = _run_data(tmp_path, data)
+    assert r.exit_code == 2 and needle in r.output and "Traceback" not in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_perturbation_that_pushes_a_block_into_another_is_refused():
+    from grc.backends import scenario_from_data
+
+    data = _quick_data()
+    data["perturbations"] = [{"op": "offset", "blocks": ["L"], "by": [0.1, 0.0]}]
+    with pytest.raises(Exception) as err:
+        scenario_from_data(data)
+    assert "perturbations: blocks 'L' and 'R' after the perturbations overlap" in str(err.value)
+
+
+def test_blocks_that_only_touch_and_a_start_flush_with_foam_still_load():
+    from grc.backends import scenario_from_data
+
+    data = _quick_data()
+    data["perturbations"] = []
+    data["blocks"].append({"name": "M", "rect": [0.075, 0.090, 0.020, 0.060]})  # flush with L's right side
+    data["blocks"].append({"name": "F", "rect": [0.145, 0.030, 0.020, 0.020]})  # flush with the robot's right side
+    data["start"] = [0.120, 0.030, 0.0]  # the robot at x 0.065-0.145, its top edge at y = 0.090, L's lower edge
+    scenario_from_data(data)

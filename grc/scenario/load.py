@@ -23,7 +23,8 @@ import yaml
 from grc.core import perturb
 from grc.core.control import ControllerSpec
 from grc.core.errors import ScenarioError
-from grc.core.geometry import points_in_polygon, transform_points
+from grc.core.geometry import (counter_clockwise, merge_convex, overlap_area, points_in_polygon,
+                               transform_points, triangulate)
 from grc.core.perception import PerceptionSettings
 from grc.core.settings import FieldError, dataclass_schema, from_mapping, require, to_mapping
 from grc.core.world import Block, Material, World, self_intersects
@@ -133,6 +134,10 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     for label, pose in (("start", start), ("goal", goal)):
         _check_pose(label, pose, footprint, model)
         _check_pose(label, pose, footprint, real)
+    _check_clear_start(start, footprint, model, "")
+    _check_clear_start(start, footprint, real, "the real (perturbed) ")
+    _check_apart(model, "blocks", "")
+    _check_apart(real, "perturbations", "after the perturbations ")
 
     controllers = tuple(
         from_mapping(ControllerSpec, c, f"experiment.controllers[{i}]") for i, c in enumerate(spec.experiment.controllers)
@@ -191,6 +196,44 @@ def _check_pose(label: str, pose: np.ndarray, footprint: np.ndarray, world: Worl
     for b in world.rigid_blocks():
         hit = points_in_polygon(corners, b.polygon).any() or points_in_polygon(b.polygon, corners).any()
         require(not hit, label, f"the robot at {pose.tolist()} touches the rigid obstacle {b.name!r}")
+
+
+# Foam on foam, or the robot's start on foam: the xpbd foam pushes them apart at reset (a
+# vertex flung 258 mm, an abort; or a run that completes on foam deformed before its
+# reference frames were taken). Outlines that only touch overlap by nothing; 1 mm^2 is
+# the tolerance.
+OVERLAP_TOLERANCE = 1e-6  # m^2
+
+
+def _convex_pieces(polygon: np.ndarray) -> list[np.ndarray]:
+    p = counter_clockwise(np.asarray(polygon, dtype=float))
+    return merge_convex(p, triangulate(p))
+
+
+def _check_clear_start(start: np.ndarray, footprint: np.ndarray, world: World, what: str) -> None:
+    """The robot at ``start`` must not overlap a deformable block of ``world``."""
+    pieces = _convex_pieces(transform_points(start, footprint))
+    for b in world.deformable_blocks():
+        area = overlap_area(np.asarray(b.polygon, dtype=float), pieces)[0]
+        require(area <= OVERLAP_TOLERANCE, "start",
+                f"the robot at {start.tolist()} overlaps {what}foam block {b.name!r} by {area * 1e6:.0f} mm^2: "
+                "the foam would be pushed aside before the reference frames (start it clear of the foam)")
+
+
+def _check_apart(world: World, where: str, what: str) -> None:
+    """No two blocks of ``world`` overlap (they may touch)."""
+    blocks = world.blocks
+    boxes = [(np.min(b.polygon, axis=0), np.max(b.polygon, axis=0)) for b in blocks]
+    for i, a in enumerate(blocks):
+        pieces = None
+        for j in range(i + 1, len(blocks)):
+            if np.any(boxes[j][0] >= boxes[i][1]) or np.any(boxes[j][1] <= boxes[i][0]):
+                continue
+            pieces = _convex_pieces(a.polygon) if pieces is None else pieces
+            area = overlap_area(np.asarray(blocks[j].polygon, dtype=float), pieces)[0]
+            require(area <= OVERLAP_TOLERANCE, where,
+                    f"blocks {a.name!r} and {blocks[j].name!r} {what}overlap by {area * 1e6:.0f} mm^2 "
+                    "(blocks may touch, not overlap)")
 
 
 # --- Finding scenarios. ---
