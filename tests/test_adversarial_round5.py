@@ -242,3 +242,29 @@ def test_blocks_that_only_touch_and_a_start_flush_with_foam_still_load():
     data["blocks"].append({"name": "F", "rect": [0.145, 0.030, 0.020, 0.020]})  # flush with the robot's right side
     data["start"] = [0.120, 0.030, 0.0]  # the robot at x 0.065-0.145, its top edge at y = 0.090, L's lower edge
     scenario_from_data(data)
+
+
+# ---------------------------------------------------------------- a log cut inside its first chunk
+
+
+def test_recover_says_a_log_cut_inside_its_first_chunk_cannot_be_decoded(tmp_path):
+    """A ``.part`` cut inside the chunk that holds its first messages (schemas, channels,
+    ``/grc/meta``; a copy cut short, a full disk) said "no message was written before it
+    ended", which is not what happened. Nothing can be recovered from it (a zstd block
+    decodes only whole, and its first message is the one cut): it says so."""
+    from test_logs import write_run
+
+    from grc.logs import mcapio
+
+    whole = tmp_path / "run-000.mcap"
+    write_run(whole, n_steps=3)
+    data = whole.read_bytes()
+    first = mcapio.complete_prefix(data[:60])  # the header record ends here; the first chunk follows
+    cut = tmp_path / "cut" / "run-000.mcap.part"
+    cut.parent.mkdir()
+    cut.write_bytes(data[: first + 2000])
+    r = CliRunner().invoke(main, ["logs", "recover", str(cut)])
+    assert r.exit_code == 2, r.output
+    assert "nothing to recover (it ends 2000 bytes into the" in r.output and "cannot be decoded" in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    assert sorted(p.name for p in cut.parent.iterdir()) == ["run-000.mcap.part"]

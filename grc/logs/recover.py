@@ -12,7 +12,8 @@ What it promises, because a user runs it on the only copy of an execution:
   every message there, every JSON message decodes) and only then given its name.
 
 - A file that is not an MCAP file, or holds no message (a ``.part`` cut after its
-  header), is refused as bad input (``LogInputError``, exit 2): there is nothing to recover.
+  header, or inside its first chunk: ``_why_empty``), is refused as bad input
+  (``LogInputError``, exit 2): there is nothing to recover.
 
 Anything else is refused with ``LogError`` and nothing is left behind.
 """
@@ -23,10 +24,12 @@ import errno
 import io
 import os
 import stat
+import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, DataEnd, Message, Metadata, Schema
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
@@ -123,6 +126,24 @@ def _salvage(data: bytes, name: str) -> _Content:
         raise LogError(f"{name}: the file was finished but its data ends early and its index is unreadable; "
                        "recovery would drop messages; refused (the input is unchanged)")
     return best
+
+
+def _why_empty(data: bytes) -> str:
+    """Why a file holds no message: it ended before one was written, or inside the chunk
+    that holds the first ones.
+
+    The first chunk (schemas, channels and ``/grc/meta``: 7-9 kB) is written whole when
+    ``meta`` flushes it, so a killed writer leaves it whole or absent; a file cut inside
+    it (a copy cut short, a full disk) cannot give its messages back: a zstd block
+    decodes only whole (the first 7,895 of a chunk's 8,391 bytes decode to nothing), and
+    the message it would give first, ``/grc/meta``, is the one that is cut.
+    """
+    end = mcapio.complete_prefix(data)
+    if end + 9 <= len(data) and data[end] == Opcode.CHUNK:
+        (length,) = struct.unpack_from("<Q", data, end + 1)
+        return (f"it ends {len(data) - end} bytes into the {9 + length}-byte chunk that holds its first messages, "
+                "and a cut chunk cannot be decoded")
+    return "no message was written before it ended"
 
 
 def default_target(src: Path, has_summary: bool) -> Path:
@@ -239,8 +260,7 @@ def recover(src: str | os.PathLike[str], out: str | os.PathLike[str] | None = No
         raise LogInputError(f"{name}: not an MCAP file (it does not start with the MCAP magic); nothing recovered")
     content = _salvage(data, name)
     if not content.items:  # a killed writer's header, schemas, channels: an empty log helps no one
-        raise LogInputError(f"{name}: nothing to recover (no message was written before it ended); "
-                            "nothing written")
+        raise LogInputError(f"{name}: nothing to recover ({_why_empty(data)}); nothing written")
     target = Path(out) if out is not None else default_target(src, content.has_topic(ch.SUMMARY))
     _check_target(src, target, force)
     try:
