@@ -2,8 +2,11 @@
 would set them, the earliest Ctrl-C, a second Ctrl-C inside a callback, and a log cut
 inside its first chunk."""
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from grc.cli.main import main
 
@@ -268,3 +271,51 @@ def test_recover_says_a_log_cut_inside_its_first_chunk_cannot_be_decoded(tmp_pat
     assert "nothing to recover (it ends 2000 bytes into the" in r.output and "cannot be decoded" in r.output
     assert len(r.output.strip().splitlines()) == 1
     assert sorted(p.name for p in cut.parent.iterdir()) == ["run-000.mcap.part"]
+
+
+def _rect_overlap(a, b):
+    """Exact overlap area of two ``[x0, y0, w, h]`` rectangles."""
+    w = min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0])
+    h = min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1])
+    return max(w, 0.0) * max(h, 0.0)
+
+
+_coord = st.floats(0.0, 0.1, allow_nan=False).map(lambda v: round(v, 4))
+_size = st.floats(0.001, 0.1, allow_nan=False).map(lambda v: round(v, 4))
+_rect = st.tuples(_coord, _coord, _size, _size)
+
+
+@settings(max_examples=60, deadline=None)
+@given(a=_rect, b=_rect)
+def test_two_blocks_are_refused_exactly_when_they_overlap(a, b):
+    """The overlap check against the exact area of two rectangles (touching, nested,
+    crossing, apart); the L-shaped paper robot, concave, against a rectangle too."""
+    import importlib
+
+    from grc.core.geometry import rect_polygon
+    from grc.core.settings import FieldError
+    from grc.core.world import Block, Material, World
+
+    load = importlib.import_module("grc.scenario.load")
+    world = World(0.3, 0.3, 0.005, (Block("A", rect_polygon(*a), "foam"), Block("B", rect_polygon(*b), "foam")),
+                  {"foam": Material()})
+    area = _rect_overlap(a, b)
+    try:
+        load._check_apart(world, "blocks", "")
+        refused = False
+    except FieldError:
+        refused = True
+    assert refused == (area > load.OVERLAP_TOLERANCE + 1e-12) or abs(area - load.OVERLAP_TOLERANCE) < 1e-9
+    # the robot: the paper's L, an 8 cm square less its top-right 4 cm quadrant, at b's corner
+    footprint = np.array([[-0.055, -0.02], [0.025, -0.02], [0.025, 0.06], [-0.015, 0.06], [-0.015, 0.02],
+                          [-0.055, 0.02]])
+    start = np.array([b[0], b[1], 0.0])
+    pieces = [(start[0] - 0.055, start[1] - 0.02, 0.08, 0.04), (start[0] - 0.015, start[1] + 0.02, 0.04, 0.04)]
+    area = sum(_rect_overlap(a, p) for p in pieces)
+    one = World(0.3, 0.3, 0.005, (Block("A", rect_polygon(*a), "foam"),), {"foam": Material()})
+    try:
+        load._check_clear_start(start, footprint, one, "")
+        refused = False
+    except FieldError:
+        refused = True
+    assert refused == (area > load.OVERLAP_TOLERANCE + 1e-12) or abs(area - load.OVERLAP_TOLERANCE) < 1e-9
