@@ -319,3 +319,19 @@ def test_two_blocks_are_refused_exactly_when_they_overlap(a, b):
     except FieldError:
         refused = True
     assert refused == (area > load.OVERLAP_TOLERANCE + 1e-12) or abs(area - load.OVERLAP_TOLERANCE) < 1e-9
+
+
+# ---------------------------------------------------------------- the engine's limit hit mid-move
+
+
+def test_a_vertex_flung_past_the_engines_own_limit_mid_move_is_named_as_the_guards_name_it(tmp_path):
+    """The engine's displacement limit (10x ``xpbd_max_displacement``) fires inside a
+    move, before the backend's guards: the abort said "a vertex of block 5 is 9978.3 mm
+    from rest (max_displacement 2000 mm)" (deep.yaml at xpbd_spacing 0.002), a block
+    index and a limit the user never set. Reproduced with a 0.1 mm limit on quick."""
+    from grc.logs import reader
+
+    r, out = _run_quick(tmp_path, "backend.sim.xpbd_max_displacement=0.0001")
+    assert r.exit_code == 1, r.output
+    reason = reader.read_summary(next(out.rglob("run-000.mcap")))["reason"]
+    assert "xpbd_max_displacement" in reason and ("block 'L'" in reason or "block 'R'" in reason), reason

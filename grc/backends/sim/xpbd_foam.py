@@ -110,7 +110,11 @@ class XpbdEngine:
         """Drive to ``goal`` (mm) turning by ``turn`` (rad) in at least ``steps * dt`` s
         (the backend's bounded speed), settle, check; simulated s. The engine takes
         more substeps when ``xpbd_max_travel`` asks for them."""
-        t = self.foam.move(goal, turn, steps, duration=steps * self.dt)
+        try:
+            t = self.foam.move(goal, turn, steps, duration=steps * self.dt)
+        except BackendError:  # the engine's own limit (10x) hit mid-move: say it as the guards do
+            self._check()  # (naming the block and xpbd_max_displacement)
+            raise
         self._check()
         return t
 
