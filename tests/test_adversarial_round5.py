@@ -335,3 +335,28 @@ def test_a_vertex_flung_past_the_engines_own_limit_mid_move_is_named_as_the_guar
     assert r.exit_code == 1, r.output
     reason = reader.read_summary(next(out.rglob("run-000.mcap")))["reason"]
     assert "xpbd_max_displacement" in reason and ("block 'L'" in reason or "block 'R'" in reason), reason
+
+
+# ---------------------------------------------------------------- a robot too thin for the camera
+
+
+def _robot(width, length=0.08):
+    return f"robot.footprint=[[{-length / 2}, {-width / 2}], [{length / 2}, {-width / 2}], " \
+           f"[{length / 2}, {width / 2}], [{-length / 2}, {width / 2}]]"
+
+
+@pytest.mark.parametrize("width, length", [(0.0004, 0.08), (0.0015, 0.08), (0.001, 0.001)])
+def test_a_robot_too_thin_for_the_camera_is_refused(tmp_path, width, length):
+    """An 80 x 0.4 mm robot (or 1.5 mm, or a 1 mm square) at 1 px/mm has no flat pixel:
+    the camera never learnt its colour and read it as foam, -79 mm^2 a state of cost
+    without touching any foam, a complete run of garbage."""
+    r, out = _run_quick(tmp_path, _robot(width, length))
+    assert r.exit_code == 2 and "robot.footprint" in r.output and "pixels across" in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_robot_a_few_pixels_across_or_a_finer_camera_still_loads():
+    for sets in ([_robot(0.003)], [_robot(0.0015), "camera.px_per_mm=4.0"]):
+        args = ["scenarios", "show", "quick"] + [a for s in sets for a in ("--set", s)]
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 0, r.output

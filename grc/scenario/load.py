@@ -23,8 +23,8 @@ import yaml
 from grc.core import perturb
 from grc.core.control import ControllerSpec
 from grc.core.errors import ScenarioError
-from grc.core.geometry import (counter_clockwise, merge_convex, overlap_area, points_in_polygon,
-                               transform_points, triangulate)
+from grc.core.geometry import (counter_clockwise, merge_convex, nearest_on_boundary, overlap_area,
+                               points_in_polygon, transform_points, triangulate)
 from grc.core.perception import PerceptionSettings
 from grc.core.settings import FieldError, dataclass_schema, from_mapping, require, to_mapping
 from grc.core.world import Block, Material, World, self_intersects
@@ -134,6 +134,7 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     for label, pose in (("start", start), ("goal", goal)):
         _check_pose(label, pose, footprint, model)
         _check_pose(label, pose, footprint, real)
+    _check_visible_robot(footprint, spec.camera.px_per_mm)
     _check_clear_start(start, footprint, model, "")
     _check_clear_start(start, footprint, real, "the real (perturbed) ")
     _check_apart(model, "blocks", "")
@@ -218,6 +219,30 @@ def _check_clear_start(start: np.ndarray, footprint: np.ndarray, world: World, w
         require(area <= OVERLAP_TOLERANCE, "start",
                 f"the robot at {start.tolist()} overlaps {what}foam block {b.name!r} by {area * 1e6:.0f} mm^2: "
                 "the foam would be pushed aside before the reference frames (start it clear of the foam)")
+
+
+# The camera learns the robot's colour from flat pixels (a 3 x 3 neighbourhood of one
+# colour) of the reference frames; a robot with none reads as foam: an 80 x 0.4 mm robot
+# measured -79 mm^2 a state without touching foam (80 x 1.5 mm: -80 or 0 by where its
+# rows fall; 2 to 10 mm wide: 0 or -1).
+ROBOT_MIN_PIXELS = 3.0
+
+
+def _check_visible_robot(footprint: np.ndarray, px_per_mm: float, grid: int = 64) -> None:
+    """Some part of the robot is ``ROBOT_MIN_PIXELS`` camera pixels across: a point of a
+    ``grid x grid`` lattice over it lies that far from its outline (less the lattice's
+    half-diagonal, so a coarse lattice never refuses a robot that has one)."""
+    radius = 0.5 * ROBOT_MIN_PIXELS * 1e-3 / px_per_mm  # m
+    lo, hi = footprint.min(axis=0), footprint.max(axis=0)
+    step = float(np.max(hi - lo)) / grid
+    xs, ys = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
+    points = np.column_stack([xs.ravel(), ys.ravel()])
+    points = points[points_in_polygon(points, footprint)]
+    deepest = max((float(nearest_on_boundary(chunk, footprint)[0].max()) for chunk in np.array_split(
+        points, max(1, len(points) // 512)) if len(chunk)), default=0.0)
+    require(deepest >= radius - step * 0.7072, "robot.footprint",
+            f"no part of the robot is {ROBOT_MIN_PIXELS:g} camera pixels across ({2e3 * radius:g} mm at "
+            f"camera.px_per_mm {px_per_mm:g}): the camera cannot learn its colour and would read it as foam")
 
 
 def _check_apart(world: World, where: str, what: str) -> None:
