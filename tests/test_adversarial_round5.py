@@ -33,6 +33,9 @@ def _run_quick(tmp_path, *sets, model="xpbd"):
     ("materials.foam.youngs_modulus=5.0e-324", "materials.foam.youngs_modulus"),
     ("materials.foam.stiffness=1.0e-30", "materials.foam.youngs_modulus"),
     ("materials.foam.damping=1.0e+30", "materials.foam.damping"),
+    # xpbd flung a vertex 258-319 mm at glue 3e4, 1e6, 1e8; a block 1e-9 m high likewise
+    ("materials.foam.glue=3.0e+4", "materials.foam.glue"),
+    ("backend.sim.xpbd_block_height=1.0e-9", "backend.sim.xpbd_block_height"),
 ])
 def test_a_modulus_or_damping_no_foam_has_is_refused_naming_the_field(tmp_path, assignment, field):
     r, out = _run_quick(tmp_path, assignment)

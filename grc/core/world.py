@@ -24,6 +24,9 @@ MIN_MODULUS, MAX_MODULUS = 1.0, 1e12
 # The largest damping multiple: xpbd's stops growing at 9; the pymunk lattice's
 # step is divided by it (8 us at 1000, a move of thousands of steps; 8e-33 s at 1e30).
 MAX_DAMPING = 1e3
+# The stiffest glue, a multiple of the bonded foundation: xpbd flung a vertex 258-319 mm
+# at 3e4, 1e6 and 1e8 (the glue fighting the contact); 1000 and below run.
+MAX_GLUE = 1e3
 
 
 @dataclass(frozen=True)
@@ -61,7 +64,7 @@ class Material:
     glue : float
         Stiffness of the glue holding the block to the table, as a fraction of a block
         bonded over its footprint (its base shear, ``3 mu / block height`` per unit
-        footprint): 1 bonded, 0 not glued, free to slide (>= 0, xpbd).
+        footprint): 1 bonded, 0 not glued, free to slide (in [0, 1000], xpbd).
     """
 
     sensitivity: float = 1.0
@@ -87,6 +90,7 @@ class Material:
         require(0 <= self.poisson_ratio < 0.5, "poisson_ratio", f"must be in [0, 0.5), got {self.poisson_ratio}")
         for name in ("friction", "table_friction", "glue"):
             require(getattr(self, name) >= 0, name, f"must be >= 0, got {getattr(self, name)}")
+        require(self.glue <= MAX_GLUE, "glue", f"must be <= {MAX_GLUE:g} (a multiple of a bonded base), got {self.glue}")
 
     @property
     def rigid(self) -> bool:

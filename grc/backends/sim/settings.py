@@ -27,6 +27,8 @@ MIN_TURN_RATE = 1e-2  # rad/s
 MIN_XPBD_SUBSTEP = 1e-4  # s
 MIN_XPBD_TRAVEL = 1e-5  # m
 MAX_XPBD_SETTLE_STEPS = 1000
+# A block thinner than this flung a vertex (1e-9 m: its triangles' mass and stiffness vanish); 1 mm runs.
+MIN_XPBD_BLOCK_HEIGHT = 1e-3  # m
 
 
 def stable_dt(spacing: float, stiffness: float = 1.0, damping: float = 1.0) -> float:
@@ -147,7 +149,7 @@ class SimSettings:
     a fifth of an element, so contact inside every iteration cannot be jumped).
     ``xpbd_iterations``: solver iterations per substep (3).
     ``xpbd_settle_steps``: substeps with the robot still after each move (5).
-    ``xpbd_block_height``: the foam blocks' height, m (50 mm; sets the triangles'
+    ``xpbd_block_height``: the foam blocks' height, m (50 mm, >= 1 mm; sets the triangles'
     volume, so the force per mm of intrusion).
     ``xpbd_max_displacement``: a vertex further than this from rest stops the run, m
     (0.2: foam carried ahead of a flat front goes up to 150 mm in a 10 mm gap drag).
@@ -249,7 +251,9 @@ class SimSettings:
         require(1 <= self.xpbd_iterations <= 100, "xpbd_iterations", f"must be in [1, 100], got {self.xpbd_iterations}")
         require(0 <= self.xpbd_settle_steps <= MAX_XPBD_SETTLE_STEPS, "xpbd_settle_steps",
                 f"must be in [0, {MAX_XPBD_SETTLE_STEPS}], got {self.xpbd_settle_steps}")
-        for name in ("xpbd_block_height", "xpbd_max_displacement", "xpbd_max_tunnel"):
+        require(self.xpbd_block_height >= MIN_XPBD_BLOCK_HEIGHT, "xpbd_block_height",
+                f"must be >= {MIN_XPBD_BLOCK_HEIGHT} m, got {self.xpbd_block_height}")
+        for name in ("xpbd_max_displacement", "xpbd_max_tunnel"):
             require(getattr(self, name) > 0.0, name, f"must be > 0 m, got {getattr(self, name)}")
 
     @property
