@@ -363,3 +363,18 @@ def test_a_robot_a_few_pixels_across_or_a_finer_camera_still_loads():
         args = ["scenarios", "show", "quick"] + [a for s in sets for a in ("--set", s)]
         r = CliRunner().invoke(main, args)
         assert r.exit_code == 0, r.output
+
+
+def test_foam_too_thin_for_the_camera_is_refused_naming_the_block(tmp_path):
+    """A 75 x 1 mm block at 1 px/mm is sub-pixel to the camera: its pixel noise read as
+    cost (a 200 x 1 mm block: -230 mm^2 at the first state, before any contact)."""
+    r, out = _run_quick(tmp_path, "blocks[0].rect=[0.0, 0.09, 0.075, 0.001]")
+    assert r.exit_code == 2 and "blocks" in r.output and "'L'" in r.output and "pixels across" in r.output, r.output
+    assert len(r.output.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_foam_a_few_pixels_across_or_under_a_finer_camera_still_loads():
+    for sets in (["blocks[0].rect=[0.0, 0.09, 0.075, 0.003]"],
+                 ["blocks[0].rect=[0.0, 0.09, 0.075, 0.001]", "camera.px_per_mm=4.0"]):
+        r = CliRunner().invoke(main, ["scenarios", "show", "quick"] + [a for s in sets for a in ("--set", s)])
+        assert r.exit_code == 0, r.output

@@ -135,6 +135,8 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
         _check_pose(label, pose, footprint, model)
         _check_pose(label, pose, footprint, real)
     _check_visible_robot(footprint, spec.camera.px_per_mm)
+    _check_visible_foam(model, spec.camera.px_per_mm, "blocks", "")
+    _check_visible_foam(real, spec.camera.px_per_mm, "perturbations", "the real (perturbed) ")
     _check_clear_start(start, footprint, model, "")
     _check_clear_start(start, footprint, real, "the real (perturbed) ")
     _check_apart(model, "blocks", "")
@@ -230,25 +232,43 @@ def _check_clear_start(start: np.ndarray, footprint: np.ndarray, world: World, w
 # The camera learns the robot's colour from flat pixels (a 3 x 3 neighbourhood of one
 # colour) of the reference frames; a robot with none reads as foam: an 80 x 0.4 mm robot
 # measured -79 mm^2 a state without touching foam (80 x 1.5 mm: -80 or 0 by where its
-# rows fall; 2 to 10 mm wide: 0 or -1).
-ROBOT_MIN_PIXELS = 3.0
+# rows fall; 2 to 10 mm wide: 0 or -1). Foam as thin is sub-pixel noise to the camera
+# alike: a 200 x 1 mm block read -230 mm^2 at its first state, before any contact.
+MIN_PIXELS_ACROSS = 3.0
 
 
-def _check_visible_robot(footprint: np.ndarray, px_per_mm: float, grid: int = 64) -> None:
-    """Some part of the robot is ``ROBOT_MIN_PIXELS`` camera pixels across: a point of a
-    ``grid x grid`` lattice over it lies that far from its outline (less the lattice's
-    half-diagonal, so a coarse lattice never refuses a robot that has one)."""
-    radius = 0.5 * ROBOT_MIN_PIXELS * 1e-3 / px_per_mm  # m
-    lo, hi = footprint.min(axis=0), footprint.max(axis=0)
+def _widest_inside(polygon: np.ndarray, grid: int = 64) -> tuple[float, float]:
+    """Half the width of ``polygon``'s thickest part, m, from a ``grid x grid`` lattice
+    over it (a point's distance to the outline), and the lattice's step, m."""
+    lo, hi = polygon.min(axis=0), polygon.max(axis=0)
     step = float(np.max(hi - lo)) / grid
     xs, ys = np.meshgrid(np.arange(lo[0], hi[0] + step, step), np.arange(lo[1], hi[1] + step, step))
     points = np.column_stack([xs.ravel(), ys.ravel()])
-    points = points[points_in_polygon(points, footprint)]
-    deepest = max((float(nearest_on_boundary(chunk, footprint)[0].max()) for chunk in np.array_split(
+    points = points[points_in_polygon(points, polygon)]
+    deepest = max((float(nearest_on_boundary(chunk, polygon)[0].max()) for chunk in np.array_split(
         points, max(1, len(points) // 512)) if len(chunk)), default=0.0)
-    require(deepest >= radius - step * 0.7072, "robot.footprint",
-            f"no part of the robot is {ROBOT_MIN_PIXELS:g} camera pixels across ({2e3 * radius:g} mm at "
-            f"camera.px_per_mm {px_per_mm:g}): the camera cannot learn its colour and would read it as foam")
+    return deepest, step
+
+
+def _check_seen(polygon: np.ndarray, px_per_mm: float, field: str, what: str, why: str) -> None:
+    """Some part of ``polygon`` is ``MIN_PIXELS_ACROSS`` camera pixels across (less the
+    lattice's half-diagonal, so a coarse lattice never refuses a shape that has one)."""
+    radius = 0.5 * MIN_PIXELS_ACROSS * 1e-3 / px_per_mm  # m
+    deepest, step = _widest_inside(np.asarray(polygon, dtype=float))
+    require(deepest >= radius - step * 0.7072, field,
+            f"no part of {what} is {MIN_PIXELS_ACROSS:g} camera pixels across ({2e3 * radius:g} mm at "
+            f"camera.px_per_mm {px_per_mm:g}): {why}")
+
+
+def _check_visible_robot(footprint: np.ndarray, px_per_mm: float) -> None:
+    _check_seen(footprint, px_per_mm, "robot.footprint", "the robot",
+                "the camera cannot learn its colour and would read it as foam")
+
+
+def _check_visible_foam(world: World, px_per_mm: float, where: str, what: str) -> None:
+    for b in world.deformable_blocks():
+        _check_seen(b.polygon, px_per_mm, where, f"{what}foam block {b.name!r}",
+                    "the camera would measure its pixel noise as cost")
 
 
 def _check_apart(world: World, where: str, what: str) -> None:
