@@ -286,6 +286,37 @@ def block_pairs(x, w, loop_ptr, loop_idx, pairs, box):
 
 
 @cached_njit()
+def _bin_triangles(x, tris, start, n, lox, loy, cw, ch, nx_c, ny_c, count, fill, boxes, spare):
+    """Counting sort of triangles ``tris[start:start + n]`` into the cells of an ``nx_c x
+    ny_c`` grid (origin ``lox, loy``, cells ``cw x ch`` mm) that their boxes cover. Fills
+    ``count`` (prefix sums: cell ``q``'s members are ``members[count[q]:count[q + 1]]``)
+    and returns ``members``, the triangles' row indices in ``tris``: in ``spare`` when it
+    has room. ``fill`` and ``boxes`` (``(>= n, 4)``) are scratch."""
+    cells = nx_c * ny_c
+    count[:cells + 1] = 0
+    for e in range(n):
+        ia, ib, ic = tris[start + e, 0], tris[start + e, 1], tris[start + e, 2]
+        c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+        c1 = int((max(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
+        r0 = int((min(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+        r1 = int((max(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
+        boxes[e, 0], boxes[e, 1], boxes[e, 2], boxes[e, 3] = c0, min(c1, nx_c - 1), r0, min(r1, ny_c - 1)
+        for r in range(r0, boxes[e, 3] + 1):
+            for c in range(c0, boxes[e, 1] + 1):
+                count[r * nx_c + c + 1] += 1
+    for q in range(cells):
+        count[q + 1] += count[q]
+    fill[:cells] = count[:cells]
+    members = spare if count[cells] <= spare.shape[0] else np.empty(count[cells], dtype=np.int64)
+    for e in range(n):
+        for r in range(boxes[e, 2], boxes[e, 3] + 1):
+            for c in range(boxes[e, 0], boxes[e, 1] + 1):
+                members[fill[r * nx_c + c]] = start + e
+                fill[r * nx_c + c] += 1
+    return members
+
+
+@cached_njit()
 def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
     """Self-contact of each of ``blocks`` (module docstring): every boundary vertex
     against its block's ``skin`` triangles ``(a, b, c)`` (rows ``loop_ptr[b]:loop_ptr[b +
@@ -320,27 +351,7 @@ def self_contact(x, w, loop_ptr, loop_idx, skin, blocks, cell, work):
         # Counting sort of the skin triangles into the cells their boxes cover.
         if n > n_max:
             boxes = np.empty((n, 4), dtype=np.int64)
-        count[:nx_c * ny_c + 1] = 0
-        for e in range(n):
-            ia, ib, ic = skin[s0 + e, 0], skin[s0 + e, 1], skin[s0 + e, 2]
-            c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
-            c1 = int((max(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
-            r0 = int((min(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
-            r1 = int((max(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
-            boxes[e, 0], boxes[e, 1], boxes[e, 2], boxes[e, 3] = c0, min(c1, nx_c - 1), r0, min(r1, ny_c - 1)
-            for r in range(r0, boxes[e, 3] + 1):
-                for c in range(c0, boxes[e, 1] + 1):
-                    count[r * nx_c + c + 1] += 1
-        cells = nx_c * ny_c
-        for q in range(cells):
-            count[q + 1] += count[q]
-        fill[:cells] = count[:cells]
-        members = spare if count[cells] <= spare.shape[0] else np.empty(count[cells], dtype=np.int64)
-        for e in range(n):
-            for r in range(boxes[e, 2], boxes[e, 3] + 1):
-                for c in range(boxes[e, 0], boxes[e, 1] + 1):
-                    members[fill[r * nx_c + c]] = s0 + e
-                    fill[r * nx_c + c] += 1
+        members = _bin_triangles(x, skin, s0, n, lox, loy, cw, ch, nx_c, ny_c, count, fill, boxes, spare)
         for k in range(s0, s1):
             i = loop_idx[k]
             if w[i] == 0.0:
@@ -432,27 +443,9 @@ def self_contact_deep(x, w, loop_ptr, loop_idx, tri, tri_ptr, blocks, cell):
         ny_c = min(GRID, int((hiy - loy) / cell) + 1)
         cw, ch = (hix - lox) / nx_c + 1e-9, (hiy - loy) / ny_c + 1e-9
         cells = nx_c * ny_c
-        count = np.zeros(cells + 1, dtype=np.int64)
-        boxes = np.empty((nt, 4), dtype=np.int64)
-        for e in range(nt):
-            ia, ib, ic = tri[t0 + e, 0], tri[t0 + e, 1], tri[t0 + e, 2]
-            c0 = int((min(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw)
-            c1 = min(nx_c - 1, int((max(x[ia, 0], x[ib, 0], x[ic, 0]) - lox) / cw))
-            r0 = int((min(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch)
-            r1 = min(ny_c - 1, int((max(x[ia, 1], x[ib, 1], x[ic, 1]) - loy) / ch))
-            boxes[e, 0], boxes[e, 1], boxes[e, 2], boxes[e, 3] = c0, c1, r0, r1
-            for r in range(r0, r1 + 1):
-                for c in range(c0, c1 + 1):
-                    count[r * nx_c + c + 1] += 1
-        for q in range(cells):
-            count[q + 1] += count[q]
-        fill = count[:cells].copy()
-        members = np.empty(count[cells], dtype=np.int64)
-        for e in range(nt):
-            for r in range(boxes[e, 2], boxes[e, 3] + 1):
-                for c in range(boxes[e, 0], boxes[e, 1] + 1):
-                    members[fill[r * nx_c + c]] = t0 + e
-                    fill[r * nx_c + c] += 1
+        count, fill = np.empty(cells + 1, dtype=np.int64), np.empty(cells, dtype=np.int64)
+        members = _bin_triangles(x, tri, t0, nt, lox, loy, cw, ch, nx_c, ny_c, count, fill,
+                                 np.empty((nt, 4), dtype=np.int64), np.empty(0, dtype=np.int64))
         for k in range(s0, s1):
             i = loop_idx[k]
             if w[i] == 0.0:
