@@ -239,18 +239,18 @@ def test_a_margin_past_the_pixel_budget_names_the_margin(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_an_unset_margin_is_the_default_and_keeps_the_resolved_scenario_and_its_sha256(tmp_path):
-    """Unset, the margin is the sim's 20 mm and the resolved scenario does not record it
-    (scenario files without one keep their sha256); a margin given, 0 included, is
-    recorded, so a scenario that images exactly the map says so."""
+def test_an_unset_margin_is_the_sims_default_and_recorded_as_such(tmp_path):
+    """Unset, the margin is the sim's 20 mm and the resolved scenario records 0.02, so a
+    scenario file without a margin and one with 0.02 are one scenario (one sha256), and
+    an experiment folder begun at another default (margin 0 before) is not resumed into;
+    0 images exactly the map and is another scenario."""
     plain = load_scenario(QUICK)
     zero = load_scenario(_scenario_file(tmp_path, margin=0.0))
     wide = load_scenario(_scenario_file(tmp_path, margin=0.02))
-    assert "margin" not in plain.resolved["camera"] and plain.camera.margin is None
+    assert plain.camera.margin is None and plain.resolved["camera"]["margin"] == 0.02
     assert plain.camera.view_margin == CameraSpec.DEFAULT_MARGIN == 0.02 and plain.camera.margin_px == 20
     assert zero.resolved["camera"]["margin"] == 0.0 and zero.camera.margin_px == 0
-    assert wide.resolved["camera"]["margin"] == 0.02 and wide.camera.margin_px == plain.camera.margin_px
-    assert len({plain.sha256, zero.sha256, wide.sha256}) == 3
+    assert wide.resolved == plain.resolved and wide.sha256 == plain.sha256 != zero.sha256
     assert SimBackend(plain).calibration.image_size == SimBackend(wide).calibration.image_size == (280, 300)
     assert SimBackend(zero).calibration.image_size == (240, 260)
 

@@ -160,7 +160,13 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
     if not resolved["overrides"]:
         del resolved["overrides"]  # recorded only when there are any: plain scenarios keep their sha256
     if resolved["camera"]["margin"] is None:
-        del resolved["camera"]["margin"]  # likewise: a scenario without a camera margin keeps its sha256
+        # Unset, a rendered camera's margin is the sim's default, recorded as such (so an
+        # experiment folder begun at another default is not resumed into); a real
+        # camera has none.
+        if getattr(backends[backend.name], "RENDERED_CAMERA", True):
+            resolved["camera"]["margin"] = spec.camera.view_margin
+        else:
+            del resolved["camera"]["margin"]
     resolved["backend"] = {"name": backend.name, **{k: to_mapping(v) for k, v in backend.settings.items()}}
     resolved["materials"] = {k: to_mapping(v) for k, v in materials.items()}
     resolved["perturbations"] = [{"op": raw["op"], **to_mapping(p)} for raw, p in zip(spec.perturbations, perturbations)]
