@@ -280,6 +280,7 @@ def run(scenario_file, out, sets, resume, **opts) -> None:
     A rerun of the same experiment resumes: complete logs are kept, missing and aborted
     ones are run (an aborted attempt is kept as aborted-run-NNN-K.mcap).
     """
+    from grc import backends
     from grc.run import experiment
 
     _check_executor(opts)
@@ -293,6 +294,7 @@ def run(scenario_file, out, sets, resume, **opts) -> None:
             raise click.BadParameter(f"nothing to resume in {exp_dir}", param_hint="--resume")
         opts = _started_options(exp_dir, opts)
     controllers = _select(s, opts["controller_names"])
+    backends.check_backend_fits(s, opts["backend"] or s.backend.name)  # before anything is written
     exp_dir, tasks = experiment.prepare(s, out, controllers, opts["runs"], opts["seed"])
     base_seed = s.seed if opts["seed"] is None else opts["seed"]
     options = experiment.Options(backend=opts["backend"] or s.backend.name, camera_every=opts["camera_every"],
@@ -318,6 +320,7 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     """Run SCENARIO at every point of a grid: --set KEY=V1,V2,... (repeatable) sweeps the
     cartesian product. Each point is what `grc run --set KEY=V --out OUT/<point>` makes;
     OUT/sweep.json lists the points for `grc report OUT`. Rerun (or --resume) to finish."""
+    from grc import backends
     from grc.core.settings import FieldError
     from grc.run import experiment
     from grc.run import sweep as sw
@@ -373,6 +376,8 @@ def sweep(scenario_file, out, sets, resume, **opts) -> None:
     s0 = specs[0][0]
     options = experiment.Options(backend=first["backend"] or s0.backend.name, camera_every=first["camera_every"],
                                  timeout=first["timeout"], backend_options=first.get("backend_options") or {})
+    for s, *_ in specs:
+        backends.check_backend_fits(s, options.backend)
     runs = opts["runs"] or s0.runs
     record = sw.sweep_record(s0.name, keys, runs, pts, {
         "runs": opts["runs"], "controllers": list(opts["controller_names"]) or None, "seed": opts["seed"],

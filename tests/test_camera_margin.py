@@ -24,7 +24,7 @@ from grc.backends.sim.backend import SimBackend, camera_view
 from grc.backends.sim.camera import Camera
 from grc.cli.main import main
 from grc.core import perception
-from grc.core.errors import BackendError
+from grc.core.errors import BackendError, ScenarioError
 from grc.core.frame import Calibration
 from grc.core.geometry import rect_polygon
 from grc.core.perception import PerceptionSettings
@@ -273,8 +273,8 @@ def test_a_scenario_for_the_pr2_with_a_margin_is_refused_at_load(tmp_path):
 
 
 def test_the_pr2_backend_refuses_a_margin_before_connecting():
-    """``grc run --backend pr2`` picks the backend after loading: its constructor refuses
-    (each execution aborts with this reason, as for a PR2 it cannot reach)."""
+    """The backend built directly (the Python API, past the command line's check): its
+    constructor refuses before connecting."""
     scenario = _with_margin(load_scenario(QUICK), 0.02)
     with pytest.raises(BackendError, match=r"camera\.margin"):
         make_backend("pr2", scenario, port=1, connection_timeout=0.2)
@@ -345,3 +345,27 @@ def test_with_a_margin_the_xpbd_camera_cost_follows_the_compressed_foam():
         assert compressed.max() > 300
         r[margin] = np.corrcoef(cam, compressed)[0, 1]
     assert r[0.0] < 0.95 and r[0.02] >= 0.99, r
+
+
+@pytest.mark.parametrize("command", [["run"], ["sweep"]])
+def test_backend_pr2_chosen_on_the_command_line_with_a_margin_is_exit_2_and_nothing_written(tmp_path, command):
+    """``--backend pr2`` is chosen after loading: the margin is refused before anything
+    is written, as the loader refuses it in a PR2 scenario (it was an aborted log per
+    execution, exit 1)."""
+    out = tmp_path / "out"
+    margin = "camera.margin=0.01,0.02" if command == ["sweep"] else "camera.margin=0.02"
+    r = CliRunner().invoke(main, [*command, str(QUICK), "--backend", "pr2", "--set", margin, "--runs", "1",
+                                  "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "camera.margin" in r.output and str(QUICK) in r.output and "real camera" in r.output, r.output
+    assert not out.exists()
+
+
+def test_an_unset_or_zero_margin_fits_the_pr2():
+    from grc.backends import check_backend_fits
+
+    check_backend_fits(load_scenario(QUICK), "pr2")  # the sim's default margin is not the PR2's
+    check_backend_fits(_with_margin(load_scenario(QUICK), 0.0), "pr2")
+    check_backend_fits(_with_margin(load_scenario(QUICK), 0.02), "sim")
+    with pytest.raises(ScenarioError, match=r"camera\.margin"):
+        check_backend_fits(_with_margin(load_scenario(QUICK), 0.02), "pr2")

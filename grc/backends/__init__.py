@@ -29,7 +29,7 @@ import numpy as np
 from grc import scenario as _scenario
 from grc.backends.pr2.settings import PR2Settings
 from grc.backends.sim.settings import SimSettings
-from grc.core.errors import BackendError
+from grc.core.errors import BackendError, ScenarioError
 from grc.core.frame import Calibration, Frame
 from grc.core.settings import FieldError, with_overrides
 from grc.scenario import Scenario
@@ -90,6 +90,16 @@ def backend_settings(scenario: Scenario, name: str, options: dict[str, Any]) -> 
         return with_overrides(scenario.backend.of(name), options, f"backend.{name}")
     except FieldError as e:
         raise BackendError(f"{name} settings: {e}") from None
+
+
+def check_backend_fits(scenario: Scenario, name: str) -> None:
+    """Refuse, as the loader would (``ScenarioError``: exit 2, the field and the file), a
+    scenario that backend ``name``, chosen after loading (``grc run --backend``), cannot
+    run as written: a camera margin for a backend whose camera is real."""
+    if scenario.camera.margin and not getattr(SETTINGS.get(name), "RENDERED_CAMERA", True):
+        raise ScenarioError(scenario.source, "camera.margin",
+                            f"is a setting of the sim's rendered camera; backend {name!r} has a real camera "
+                            "(its view is where it is mounted): remove camera.margin")
 
 
 def make_backend(name: str, scenario: Scenario, **options: Any) -> Backend:
