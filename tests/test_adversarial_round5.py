@@ -378,3 +378,11 @@ def test_foam_a_few_pixels_across_or_under_a_finer_camera_still_loads():
                  ["blocks[0].rect=[0.0, 0.09, 0.075, 0.001]", "camera.px_per_mm=4.0"]):
         r = CliRunner().invoke(main, ["scenarios", "show", "quick"] + [a for s in sets for a in ("--set", s)])
         assert r.exit_code == 0, r.output
+
+
+def test_a_vertex_given_twice_is_named_as_such(tmp_path):
+    """A block with a vertex repeated was refused as "its edges cross", which it has not."""
+    r, out = _run_quick(tmp_path, "blocks[0]={name: L, polygon: [[0.0, 0.09], [0.075, 0.09], [0.075, 0.09], "
+                                  "[0.075, 0.15], [0.0, 0.15]]}")
+    assert r.exit_code == 2 and "blocks[0]" in r.output and "repeats vertex 1" in r.output, r.output
+    assert "edges cross" not in r.output and not out.exists()

@@ -129,7 +129,8 @@ def build(spec: ScenarioSpec, backends: Mapping[str, type], source: str) -> Scen
 
     footprint = np.asarray(spec.robot.footprint, dtype=float)
     # (after the budget check: the test is quadratic in the vertices)
-    require(not self_intersects(footprint), "robot.footprint", "is not a simple polygon (its edges cross)")
+    problem = _not_simple(footprint)
+    require(problem is None, "robot.footprint", f"is not a simple polygon ({problem})")
     start, goal = np.asarray(spec.start, dtype=float), np.asarray(spec.goal, dtype=float)
     for label, pose in (("start", start), ("goal", goal)):
         _check_pose(label, pose, footprint, model)
@@ -193,12 +194,24 @@ def _backend(raw: Any, backends: Mapping[str, type]) -> BackendSpec:
     return BackendSpec(name=name, settings=settings)
 
 
+def _not_simple(polygon: np.ndarray) -> str | None:
+    """Why ``polygon`` is not a simple polygon (a vertex given twice in a row, or edges
+    that cross), or None."""
+    p = np.asarray(polygon, dtype=float)
+    repeated = np.flatnonzero(np.all(np.abs(p - np.roll(p, -1, axis=0)) <= 1e-12, axis=1))
+    if len(repeated):
+        k = int(repeated[0])
+        return f"repeats vertex {k} {p[k].tolist()} as vertex {(k + 1) % len(p)}"
+    return "its edges cross" if self_intersects(p) else None
+
+
 def _check_block(name: str, polygon: np.ndarray, m: Any, where: str, margin: float, what: str = "") -> None:
     """A block must be a simple polygon inside the map (within ``margin`` metres)."""
     lo, hi = polygon.min(0), polygon.max(0)
     require(lo[0] >= -margin and lo[1] >= -margin and hi[0] <= m.width + margin and hi[1] <= m.height + margin,
             where, f"block {name!r} {what}extends outside the {m.width} x {m.height} m map")
-    require(not self_intersects(polygon), where, f"block {name!r} {what}is not a simple polygon (its edges cross)")
+    problem = _not_simple(polygon)
+    require(problem is None, where, f"block {name!r} {what}is not a simple polygon ({problem})")
 
 
 def _check_pose(label: str, pose: np.ndarray, footprint: np.ndarray, world: World) -> None:
