@@ -4,9 +4,9 @@ one line and exit status 130, never a traceback.
 The script pip writes imports this module, then calls ``main``. Python's own handler
 turns a Ctrl-C into ``KeyboardInterrupt`` wherever it lands; while ``grc.cli.main``
 imported click and the command modules (0.13 s, ``python -X importtime``), that was a
-traceback and exit status 1 (or death by SIGINT). So this module, which imports only
-``os`` and ``signal``, first (``main``, called right after the import) makes SIGINT end the process at once, with "interrupted"
-and 130: nothing has been written yet. ``GrcGroup.invoke`` (``grc.cli.main``) hands
+traceback and exit status 1 (or death by SIGINT). So ``main``, called right after this
+module (which imports only ``os`` and ``signal``) loads, first makes SIGINT end the
+process at once, with "interrupted" and 130: nothing has been written yet. ``GrcGroup.invoke`` (``grc.cli.main``) hands
 SIGINT back to Python's handler as a command starts, where its own handling (and a
 run's, ``grc.run.stop``) takes over.
 
