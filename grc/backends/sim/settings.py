@@ -63,7 +63,7 @@ class SimSettings:
     scenario (10 executions per controller, the bonded glue) it reproduces claims 1, 2
     and 4 (cost vs open loop 0.779 [0.766, 0.787] zero-step, 0.579 [0.575, 0.584]
     one-step, 0.809 damped; pymunk 0.689, 0.512, 0.713) but not 3: one-step's commanded
-    path oscillates more than zero-step's, +8.9 mm [4.1, 14.1] (pymunk +6.9 mm [-1.4,
+    path oscillates more than zero-step's, +8.9 mm [4.1, 14.1] (pymunk +7.1 mm [-0.3,
     15.1], inconclusive). Both models show the same: one-step's corrections are larger
     (5.3 against 3.4 mm a step) and change direction less often (33 against 45 times a
     path), so its lateral path varies more in passages 1 and 2 and less in 3; pymunk's
